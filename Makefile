@@ -1,0 +1,38 @@
+# The README's two commands are `make demo` (the main job) and `make test`.
+# Both create the virtual environment and install the project on first use.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN     = $(VENV)/bin
+STAMP   = $(VENV)/.installed-stamp
+
+.PHONY: demo test lint bench proto clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/lockup demo
+
+lint: $(STAMP)
+	$(BIN)/ruff check sim rig analysis tests benchmarks
+	$(BIN)/ruff format --check sim rig analysis tests benchmarks
+	$(BIN)/mypy sim rig analysis
+	$(BIN)/lint-imports
+
+# pytest exits 5 when it collects no test; that is reported, not hidden as success.
+test: lint
+	$(BIN)/pytest $(PYTEST_ARGS); rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
+
+bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	$(BIN)/python benchmarks/run_all.py
+
+proto: $(STAMP)
+	$(BIN)/python -m sim.recording.proto.generate
+
+clean:
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache build *.egg-info

@@ -1,0 +1,78 @@
+"""Subcommands of `lockup` owned by `sim`, and the case options they share."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from sim.model import Case
+
+
+def _parse_value(text: str) -> Any:
+    """A --set value: a TOML-ish scalar (number, true/false, or a bare string)."""
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def add_case_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that choose a case: a preset or a TOML file, then overrides."""
+    from sim.presets import PRESETS
+
+    src = parser.add_mutually_exclusive_group()
+    src.add_argument(
+        "--preset", metavar="NAME", help=f"a named case ({', '.join(PRESETS)}; default paper-D12.0)"
+    )
+    src.add_argument("--config", metavar="FILE", help="a case TOML file")
+    g = parser.add_argument_group("overrides (SI units)")
+    g.add_argument("--pipe-diameter", type=float, metavar="M", help="pipe inner diameter D, m")
+    g.add_argument("--speed", type=float, metavar="M/S", help="injection speed v, m/s")
+    g.add_argument("--mu", type=float, help="dynamic friction coefficient")
+    g.add_argument("--natural-curvature", type=float, metavar="1/M", help="kappa_n, 1/m")
+    g.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="any field of the data model, e.g. --set numerics.seed=3 (repeatable)",
+    )
+
+
+def case_from_args(args: argparse.Namespace) -> Case:
+    """Build the case the options describe (the paper's Fig. 3 case by default)."""
+    from sim.errors import ConfigError
+    from sim.presets import DEFAULT, preset
+
+    if args.config:
+        case = Case.load(args.config)
+    elif args.preset:
+        case = preset(args.preset)
+    else:
+        case = DEFAULT
+    overrides: dict[str, Any] = {}
+    named = {
+        "pipe_diameter": "pipe.inner_diameter_m",
+        "speed": "injection.speed_m_s",
+        "mu": "friction.dynamic",
+        "natural_curvature": "rod.natural_curvature_1_m",
+    }
+    for attr, key in named.items():
+        if getattr(args, attr) is not None:
+            overrides[key] = getattr(args, attr)
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE")
+        overrides[key.strip()] = _parse_value(value.strip())
+    return case.with_overrides(overrides) if overrides else case
+
+
+def print_json(data: Any) -> None:
+    print(json.dumps(data, indent=2, sort_keys=True, default=float))
