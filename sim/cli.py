@@ -20,7 +20,7 @@ from typing import Any
 from sim.errors import LockupError
 
 # The subcommand modules of `sim`; each has `add_parser(subparsers)`.
-_SIM_COMMANDS = ("sim.commands.theory",)
+_SIM_COMMANDS = ("sim.commands.theory", "sim.commands.study")
 
 
 def register(subparsers: Any) -> None:

@@ -1,0 +1,148 @@
+"""Running a study on Dask: a local cluster by default, or an existing scheduler.
+
+Each case is one task (`run_case`), pure apart from the engine's numba cache:
+workers return a results row, the client appends it to the table as it arrives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from sim.errors import ConfigError, LockupError
+from sim.study.results import ResultsTable
+from sim.study.spec import StudyCase, StudySpec
+
+
+def run_case(sc: StudyCase) -> dict[str, Any]:
+    """Simulate one case and compare it with the theory; a results row."""
+    import json
+
+    from sim import __version__
+    from sim.engine import simulate
+    from sim.theory import predict
+
+    case = sc.case
+    th = predict(case)
+    row: dict[str, Any] = {
+        "key": sc.key, "name": case.name, "seed": case.numerics.seed,
+        "params": json.dumps(sc.params, sort_keys=True), "injector": case.numerics.injector,
+        "D_m": case.pipe.inner_diameter_m, "d_m": case.rod.diameter_m, "dr_m": case.dr_m,
+        "v_m_s": case.injection.speed_m_s, "mu": case.friction.mu,
+        "kappa_n_1_m": case.rod.natural_curvature_1_m, "lambda_m": th["lambda"],
+        "xi_r": th["xi_r"], "xi_dr": th["xi_dr"], "eta": th["eta"],
+        "kappa_n_bar": th["kappa_n_bar"], "l_h_theory_m": th["l_h"], "P_h_theory_n": th["P_h"],
+        "l_l_theory_m": th["l_l"], "l_l_curved_theory_m": th["l_l_curved"],
+        "l_h_bar_eq21": th["l_h_bar_eq21"], "version": __version__,
+    }  # fmt: skip
+    t0 = time.perf_counter()
+    try:
+        if sc.stop == "helical":
+            case = case.with_overrides({"numerics.stop_at": "helical"})
+        result = simulate(case)
+    except LockupError as exc:
+        row["error"] = str(exc)
+        row["wall_time_s"] = time.perf_counter() - t0
+        return row
+    row["wall_time_s"] = time.perf_counter() - t0
+    ev = result.events
+    lam = th["lambda"]
+    row.update(
+        l_h_m=ev.l_h_m, P_h_n=ev.P_h_n, P_h_std_n=ev.P_h_std_n,
+        l_l_self_contact_m=ev.l_l_self_contact_m, l_l_tip_stop_m=ev.l_l_tip_stop_m,
+        stop_reason=ev.stop_reason,
+        max_penetration_over_dr=result.metadata.get("max_penetration_over_dr"),
+        n_elements=result.metadata.get("n_elements"), dt_s=result.metadata.get("dt_s"),
+    )  # fmt: skip
+    if ev.l_h_m is not None:
+        row["l_h_ratio"] = ev.l_h_m / th["l_h"]
+        row["l_h_bar"] = ev.l_h_m / lam
+    if ev.P_h_n is not None:
+        row["P_h_ratio"] = ev.P_h_n / th["P_h"]
+        row["P_h_bar"] = ev.P_h_n * (case.dr_m / (th["EI"] * th["w"])) ** 0.5
+    if ev.l_l_self_contact_m is not None:
+        row["l_l_ratio"] = ev.l_l_self_contact_m / th["l_l"]
+        row["l_l_bar"] = ev.l_l_self_contact_m / lam
+    return row
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A client of `scheduler`, or of a local cluster bound to localhost."""
+    import logging
+    import os
+
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: unreachable ({exc})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    if n < 1:
+        raise ConfigError(f"--workers = {n}: allowed range [1, inf)")
+    cluster = LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None, silence_logs=logging.ERROR,
+    )  # fmt: skip
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def run_study(
+    spec: StudySpec,
+    out: str | Path | None = None,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+) -> ResultsTable:
+    """Run every case of `spec` not already in the results table; return the table.
+
+    The table is `out`, or `<spec name>.results.csv` next to the spec file (in
+    the current directory for a built-in spec).
+    """
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    table = ResultsTable(out or default_results_path(spec))
+    cases = spec.expand()
+    done = table.keys()
+    todo = [c for c in cases if c.key not in done]
+    if not todo:
+        return table
+    with dask_client(scheduler, workers) as client:
+        futures = [client.submit(run_case, c, key=f"{spec.name}-{c.key}", pure=False) for c in todo]
+        bar = tqdm(
+            total=len(cases),
+            initial=len(cases) - len(todo),
+            unit="case",
+            desc=spec.name,
+            disable=not progress,
+        )
+        for fut in as_completed(futures):
+            table.append(fut.result())
+            bar.update()
+        bar.close()
+    return table
+
+
+def default_results_path(spec: StudySpec) -> Path:
+    from sim.study.spec import builtin_specs
+
+    if spec.source is not None and spec.source not in builtin_specs().values():
+        return spec.source.parent / f"{spec.source.stem}.results.csv"
+    return Path.cwd() / f"{spec.name}.results.csv"

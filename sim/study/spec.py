@@ -1,0 +1,180 @@
+"""The study spec: which cases to run.
+
+A spec is a TOML file (or one of the built-ins in `sim/study/specs/`)::
+
+    name = "fig4"
+    description = "l_h / lambda against xi_dr (paper Fig. 4)"
+    base = "paper-D12.0"          # a preset name, or a case TOML path (relative to the spec)
+    seeds = [0, 1, 2]             # numerics.seed of each case (default [0])
+    stop = "helical"              # end each run at helical initiation, or "lockup"
+
+    [set]                         # fixed overrides for every case
+    "numerics.element_length_m" = 4e-3
+
+    [grid]                        # the cartesian product of these lists
+    "pipe.inner_diameter_m" = [6.6e-3, 12.0e-3, 18.5e-3]
+
+    [[case]]                      # and/or an explicit list of cases
+    xi_r = 0.01                   # dimensionless targets: see sim/study/scaling.py
+    xi_dr = 0.03
+
+Keys are any field of the data model as `section.field`, or the dimensionless
+targets xi_r, xi_dr, kappa_n_bar, elements_per_lambda.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from sim.errors import ConfigError
+from sim.model import Case
+from sim.presets import PRESETS
+from sim.study.scaling import DIMENSIONLESS_KEYS, apply_dimensionless
+
+STOPS = ("helical", "lockup")
+_SPEC_KEYS = {"name", "description", "base", "seeds", "stop", "set", "grid", "case", "field"}
+
+
+@dataclass(frozen=True)
+class StudyCase:
+    """One run of a study: the resolved case, and the overrides that made it."""
+
+    case: Case
+    params: dict[str, Any]
+    stop: str
+
+    @property
+    def key(self) -> str:
+        """Content key: the same case and stop rule always give the same key."""
+        text = f"stop = {self.stop!r}\n" + self.case.to_toml()
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    name: str
+    base: Case
+    seeds: tuple[int, ...] = (0,)
+    stop: str = "helical"
+    fixed: dict[str, Any] = field(default_factory=dict)
+    grid: dict[str, list[Any]] = field(default_factory=dict)
+    cases: tuple[dict[str, Any], ...] = ()
+    description: str = ""
+    source: Path | None = None
+    field_preset: str | None = None
+
+    def expand(self) -> list[StudyCase]:
+        """Every case of the study, in a stable order; validated before anything runs."""
+        rows: list[dict[str, Any]] = []
+        if self.grid:
+            keys = list(self.grid)
+            rows += [dict(zip(keys, values)) for values in itertools.product(*self.grid.values())]
+        rows += [dict(c) for c in self.cases]
+        if not rows:
+            rows = [{}] if not (self.grid or self.cases) else []
+        out = []
+        for row in rows:
+            for seed in self.seeds:
+                params = {**self.fixed, **row, "numerics.seed": seed}
+                out.append(StudyCase(resolve(self.base, params, self.name), params, self.stop))
+        return out
+
+
+def resolve(base: Case, params: dict[str, Any], name: str) -> Case:
+    """Apply a study row: data-model fields first, then the dimensionless targets."""
+    dimless = {k: v for k, v in params.items() if k in DIMENSIONLESS_KEYS}
+    fields = {k: v for k, v in params.items() if k not in DIMENSIONLESS_KEYS}
+    case = base.with_overrides({**fields, "name": name})
+    return apply_dimensionless(case, dimless) if dimless else case
+
+
+def builtin_specs() -> dict[str, Path]:
+    folder = resources.files("sim.study") / "specs"
+    return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir() if str(p).endswith(".toml")}
+
+
+def load_spec(name_or_path: str | Path, seeds: tuple[int, ...] | None = None) -> StudySpec:
+    """A built-in spec by name (fig4, fig6, ...) or a spec TOML file."""
+    builtins = builtin_specs()
+    path = Path(name_or_path)
+    if str(name_or_path) in builtins and not path.exists():
+        path = builtins[str(name_or_path)]
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(
+            f"{name_or_path}: no such spec file or built-in study "
+            f"(built-in: {', '.join(sorted(builtins))})"
+        ) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    return spec_from_dict(data, path, seeds)
+
+
+def spec_from_dict(
+    data: dict[str, Any], path: Path | None = None, seeds: tuple[int, ...] | None = None
+) -> StudySpec:
+    where = path or "<spec>"
+    for key in data:
+        if key not in _SPEC_KEYS:
+            raise ConfigError(
+                f"{where}: {key}: unknown key (allowed: {', '.join(sorted(_SPEC_KEYS))})"
+            )
+    base_name = data.get("base", "paper-D12.0")
+    if base_name in PRESETS:
+        base = PRESETS[base_name]
+    else:
+        base_path = Path(base_name) if path is None else path.parent / base_name
+        if not base_path.exists():
+            raise ConfigError(
+                f"{where}: base = {base_name!r}: neither a preset ({', '.join(PRESETS)}) "
+                "nor a case file"
+            )
+        base = Case.load(base_path)
+    stop = data.get("stop", "helical")
+    if stop not in STOPS:
+        raise ConfigError(f"{where}: stop = {stop!r}: allowed values {', '.join(STOPS)}")
+    grid = data.get("grid", {})
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{where}: grid.{key}: must be a non-empty list of values")
+    seed_list = tuple(seeds) if seeds is not None else tuple(data.get("seeds", [0]))
+    if not seed_list or not all(isinstance(s, int) and s >= 0 for s in seed_list):
+        raise ConfigError(
+            f"{where}: seeds = {list(seed_list)!r}: a non-empty list of integers >= 0"
+        )
+    cases = tuple(data.get("case", ()))
+    fixed = dict(data.get("set", {}))
+    field_name = data.get("field")
+    if field_name is not None:
+        if field_name not in PRESETS:
+            raise ConfigError(
+                f"{where}: field = {field_name!r}: not a preset ({', '.join(PRESETS)})"
+            )
+        # section 4.3: match the groups that matter, xi_dr and mu
+        groups = PRESETS[field_name].groups()
+        fixed.setdefault("xi_dr", groups["xi_dr"])
+        fixed.setdefault("friction.dynamic", groups["mu"])
+        fixed.setdefault("xi_r", base.groups()["xi_r"])  # xi_r does not matter (Fig. 8)
+    if "grid" in data and not grid and not cases:
+        raise ConfigError(f"{where}: grid is empty: give at least one list, or [[case]] entries")
+    spec = StudySpec(
+        name=str(data.get("name", path.stem if path else "study")),
+        base=base,
+        seeds=seed_list,
+        stop=stop,
+        fixed=fixed,
+        grid=dict(grid),
+        cases=cases,
+        description=str(data.get("description", "")),
+        source=path,
+        field_preset=field_name,
+    )
+    spec.expand()  # validate every case now: a bad field fails before any work starts
+    return spec
