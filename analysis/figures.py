@@ -1,0 +1,222 @@
+"""The paper's figures, from recordings and from parameter-study results tables.
+
+Each function writes one PNG and returns its path:
+
+- `fig3b`: P against l for one or more force curves, l_h marked, Eq. 6 and Eq. 8;
+- `fig4`: l_h / lambda against xi_dr with Eq. 21 and its envelope for mu +- dmu;
+- `fig5`: the dimensionless P_h of Eq. 22 against xi_dr;
+- `fig6`: l_h / lambda against the dimensionless speed eta, per clearance;
+- `fig7`: l_l / lambda against kappa_n lambda, with Eq. 10;
+- `fig8`: the collapse of l_h / lambda over xi_r, with the field range shaded.
+
+The study figures read `sim.study.ResultsTable` CSVs (the columns of
+`sim/study/results.py`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from analysis.errors import AnalysisError
+from sim import theory
+from sim.presets import PAPER_MU, PAPER_MU_UNCERTAINTY
+from sim.study.results import ResultsTable
+
+FIELD_XI_DR = (0.002, 0.003)  # section 5.4
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+@dataclass(frozen=True)
+class Series:
+    """One P(l) curve for Fig. 3b."""
+
+    label: str
+    l_m: np.ndarray
+    P_n: np.ndarray
+    l_h_m: float | None = None
+    style: str = "o"
+
+
+def _save(fig: Any, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    _pyplot().close(fig)
+    return path
+
+
+def fig3b(
+    series: Sequence[Series], path: str | Path, *, EI: float, w: float, dr: float, mu: float
+) -> Path:
+    """Fig. 3b: injection force against injected length, l_h marked, with the theory."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    l_max = max(float(s.l_m.max()) for s in series) if series else 1.0
+    l_th = np.linspace(0, min(l_max, 0.999 * theory.lockup_length(EI, w, dr, mu)), 400)
+    P_th = [theory.force_after_helix(x, EI, w, dr, mu) for x in l_th]
+    ax.plot(l_th, np.array(P_th) * 1e3, "k-", lw=1.2, label="theory (Eqs. 6, 8)")
+    l_h = theory.helical_initiation_length(EI, w, dr, mu)
+    ax.axvline(l_h, color="k", ls=":", lw=1, label=f"Eq. 7: l_h = {l_h:.3f} m")
+    for s, color in zip(series, ("C0", "C3", "C2", "C1")):
+        step = max(1, len(s.l_m) // 400)
+        ax.plot(s.l_m[::step], s.P_n[::step] * 1e3, s.style, ms=2.5, color=color,
+                mfc="none" if s.style == "o" else color, label=s.label)  # fmt: skip
+        if s.l_h_m is not None:
+            ax.axvline(
+                s.l_h_m, color=color, ls="--", lw=1, label=f"{s.label}: l_h = {s.l_h_m:.3f} m"
+            )
+    ax.set_xlabel("injected length l (m)")
+    ax.set_ylabel("injection force P (mN)")
+    finite = [np.nanmax(s.P_n) for s in series if len(s.P_n)]
+    top = max([*finite, 3 * theory.helical_load(EI, w, dr)]) * 1e3
+    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]), top=1.1 * top)
+    ax.legend(fontsize=7)
+    ax.set_title("Injection force (paper Fig. 3b)")
+    return _save(fig, Path(path))
+
+
+def _rows(table: ResultsTable | str | Path) -> list[dict[str, str]]:
+    t = table if isinstance(table, ResultsTable) else ResultsTable(table)
+    rows = [r for r in t.rows() if not r.get("error")]
+    if not rows:
+        raise AnalysisError(f"{t.path}: no finished case in the results table")
+    return rows
+
+
+def _col(rows: list[dict[str, str]], key: str) -> np.ndarray:
+    return np.array([float(r[key]) if r.get(key) not in ("", None) else math.nan for r in rows])
+
+
+def _eq21_axes(
+    ax: Any, xi: np.ndarray, mu: float = PAPER_MU, dmu: float = PAPER_MU_UNCERTAINTY
+) -> None:
+    x = np.geomspace(max(1e-3, 0.8 * np.nanmin(xi)), 1.25 * np.nanmax(xi), 200)
+    f = theory.helical_initiation_length_dimensionless
+    ax.plot(x, [f(mu, v) for v in x], "k-", lw=1.2, label=f"Eq. 21, mu = {mu:g}")
+    ax.plot(x, [f(mu + dmu, v) for v in x], "k--", lw=0.8, label=f"mu = {mu:g} +- {dmu:g}")
+    ax.plot(x, [f(mu - dmu, v) for v in x], "k--", lw=0.8)
+
+
+def fig4(table: ResultsTable | str | Path, path: str | Path) -> Path:
+    """Fig. 4: l_h / lambda against xi_dr, simulations against Eq. 21 and its envelope."""
+    rows = _rows(table)
+    xi, lh = _col(rows, "xi_dr"), _col(rows, "l_h_bar")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    _eq21_axes(ax, xi)
+    ax.plot(xi, lh, "s", mfc="none", color="C0", label="simulation")
+    _mean_per_x(ax, xi, lh, "C0")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("xi_dr = dr / lambda")
+    ax.set_ylabel("l_h / lambda")
+    ax.legend(fontsize=8)
+    ax.set_title("Helical initiation against clearance (paper Fig. 4)")
+    return _save(fig, Path(path))
+
+
+def _mean_per_x(ax: Any, x: np.ndarray, y: np.ndarray, color: str) -> None:
+    keys = np.unique(np.round(x, 6))
+    if len(keys) == len(x):
+        return
+    mean = [np.nanmean(y[np.round(x, 6) == k]) for k in keys]
+    std = [np.nanstd(y[np.round(x, 6) == k]) for k in keys]
+    ax.errorbar(keys, mean, yerr=std, fmt="none", ecolor=color, capsize=3)
+
+
+def fig5(table: ResultsTable | str | Path, path: str | Path) -> Path:
+    """Fig. 5: P_h sqrt(dr / (EI w)) against xi_dr, with Eq. 22's 2 sqrt 2."""
+    rows = _rows(table)
+    xi, ph = _col(rows, "xi_dr"), _col(rows, "P_h_bar")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    ax.axhline(2 * math.sqrt(2), color="k", lw=1.2, label="Eq. 22: 2 sqrt 2")
+    ax.plot(xi, ph, "s", mfc="none", color="C0", label="simulation")
+    _mean_per_x(ax, xi, ph, "C0")
+    ax.set_xlabel("xi_dr = dr / lambda")
+    ax.set_ylabel("P_h sqrt(dr / (EI w))")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    ax.set_title("Force at helical initiation (paper Fig. 5)")
+    return _save(fig, Path(path))
+
+
+def fig6(table: ResultsTable | str | Path, path: str | Path) -> Path:
+    """Fig. 6: l_h / lambda against eta = v / v_sound, one series per clearance."""
+    rows = _rows(table)
+    eta, lh, D = _col(rows, "eta"), _col(rows, "l_h_bar"), _col(rows, "D_m")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    for i, d in enumerate(np.unique(np.round(D, 6))):
+        sel = np.round(D, 6) == d
+        color = f"C{i}"
+        ax.plot(eta[sel], lh[sel], "s", mfc="none", color=color, label=f"D = {d * 1e3:.1f} mm")
+        xi = float(_col([r for r, s in zip(rows, sel) if s], "xi_dr")[0])
+        mu = float(_col([r for r, s in zip(rows, sel) if s], "mu")[0])
+        ax.axhline(theory.helical_initiation_length_dimensionless(mu, xi), color=color, ls="--",
+                   lw=1)  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("eta = v / v_sound")
+    ax.set_ylabel("l_h / lambda")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8, title="dashed: Eq. 21", title_fontsize=8)
+    ax.set_title("Helical initiation against speed (paper Fig. 6)")
+    return _save(fig, Path(path))
+
+
+def fig7(table: ResultsTable | str | Path, path: str | Path) -> Path:
+    """Fig. 7: l_l / lambda against kappa_n lambda, with Zheng & Sarmad's Eq. 10."""
+    rows = _rows(table)
+    kb, ll = _col(rows, "kappa_n_bar"), _col(rows, "l_l_bar")
+    lam, dr, mu = _col(rows, "lambda_m")[0], _col(rows, "dr_m")[0], _col(rows, "mu")[0]
+    # EI / w from lambda and dr (Eq. 2): EI / w = (lambda / 2 pi)^4 / dr
+    EI_over_w = (lam / (2 * math.pi)) ** 4 / dr
+    k = np.linspace(0, max(1.0, np.nanmax(kb)) * 1.05, 200)
+    eq10 = [theory.lockup_length_curved(EI_over_w, 1.0, dr, mu, x / lam) / lam for x in k]
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    ax.plot(k, eq10, "k--", lw=1, label="Eq. 10 (Zheng & Sarmad)")
+    ax.plot(kb, ll, "s", mfc="none", color="C0", label="simulation (self-contact)")
+    ax.set_xlabel("kappa_n lambda")
+    ax.set_ylabel("l_l / lambda")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    ax.set_title("Lock-up against natural curvature (paper Fig. 7)")
+    return _save(fig, Path(path))
+
+
+def fig8(table: ResultsTable | str | Path, path: str | Path) -> Path:
+    """Fig. 8: l_h / lambda against xi_dr for several xi_r: the collapse onto Eq. 21."""
+    rows = _rows(table)
+    xi, lh, xr, mu = (_col(rows, k) for k in ("xi_dr", "l_h_bar", "xi_r", "mu"))
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.6, 4.2))
+    ax.axvspan(*FIELD_XI_DR, color="0.85", label="field range")
+    _eq21_axes(ax, xi, mu=float(np.nanmedian(mu)))
+    for i, r in enumerate(np.unique(np.round(xr, 4))):
+        sel = np.round(xr, 4) == r
+        ax.plot(xi[sel], lh[sel], "s", mfc="none", color=f"C{i}", label=f"xi_r = {r:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("xi_dr = dr / lambda")
+    ax.set_ylabel("l_h / lambda")
+    ax.legend(fontsize=7)
+    ax.set_title("Collapse over rod slenderness (paper Fig. 8)")
+    return _save(fig, Path(path))
+
+
+STUDY_FIGURES = {"fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7, "fig8": fig8}
