@@ -1,9 +1,177 @@
-"""Subcommands of `lockup` owned by `analysis`."""
+"""Subcommands of `lockup` owned by `analysis`: review, replay, figures.
+
+Handlers import their heavy dependencies (rerun, matplotlib, the tracker) lazily
+so that `lockup --help` stays fast.
+"""
 
 from __future__ import annotations
 
+import argparse
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
+
+STUDY_FIGURES_BY_NAME: dict[str, tuple[str, ...]] = {
+    "fig4": ("fig4", "fig5"),
+    "fig6": ("fig6",),
+    "fig7": ("fig7",),
+    "fig8": ("fig8",),
+}
+"""Which figures a study's rows make, by the results table's "name" column."""
+DEFAULT_STUDY_FIGURES = ("fig4", "fig5")
 
 
 def register(subparsers: Any) -> None:
-    """Add analysis's subcommands to `lockup` (none yet)."""
+    """Add analysis's subcommands (review, replay, figures) to `lockup`."""
+    p = subparsers.add_parser(
+        "review",
+        help="experiment vs simulation vs theory in rerun (.rrd with a layout)",
+        description="Analyse a recording (force, video, rod shapes: l_h, P_h, l_l, mu), print "
+        "the table beside the theory, and write an .rrd for the rerun viewer: the frames with "
+        "the tracked centreline, the rod in 3-D inside the pipe, P against injected length for "
+        "experiment, simulation and theory, the events, a summary. Timelines: time (since "
+        "injection) and injected_um (injected length, micrometres).",
+    )
+    p.add_argument("recording", metavar="RECORDING", help="a recording (.mcap)")
+    sim = p.add_mutually_exclusive_group()
+    sim.add_argument("--sim", metavar="SIMRECORDING", help="a simulated recording to compare")
+    sim.add_argument(
+        "--simulate", action="store_true", help="simulate the recording's case and compare"
+    )
+    p.add_argument("-o", "--output", metavar="FILE.rrd", help="default: RECORDING-review.rrd")
+    p.add_argument("--run", type=int, default=0, help="which injection run (from 0)")
+    p.add_argument("--open", action="store_true", help="open the rerun viewer (needs a display)")
+    p.set_defaults(handler=run_review)
+
+    p = subparsers.add_parser(
+        "replay",
+        help="show every channel of a recording in rerun",
+        description="Write every channel of a recording (simulated or real: frames, force, "
+        "injector state, rod shapes, events, metadata) to an .rrd on the time and injected_um "
+        "timelines.",
+    )
+    p.add_argument("recording", metavar="RECORDING", help="a recording (.mcap)")
+    p.add_argument("-o", "--output", metavar="FILE.rrd", help="default: RECORDING.rrd")
+    p.add_argument("--open", action="store_true", help="open the rerun viewer (needs a display)")
+    p.set_defaults(handler=run_replay)
+
+    p = subparsers.add_parser(
+        "figures",
+        help="the paper's Figs. 3b-8 as PNGs, from recordings and study results",
+        description="Fig. 3b (P against l, l_h marked) from recordings (experiment and "
+        "simulated); Figs. 4 and 5, 6, 7, 8 from parameter-study results tables, chosen by "
+        "their 'name' column (fig4 -> Figs. 4 and 5; fig6; fig7; fig8; others -> 4 and 5).",
+    )
+    p.add_argument("--results", nargs="+", default=[], metavar="CSV", help="study results")
+    p.add_argument("--recording", nargs="+", default=[], metavar="MCAP", help="recordings")
+    p.add_argument("-o", "--output", metavar="DIR", default="figures", help="default: figures/")
+    p.set_defaults(handler=run_figures)
+
+
+def run_review(args: argparse.Namespace) -> int:
+    from analysis.replay import has_display, how_to_open
+    from analysis.review import build_review
+
+    review = build_review(
+        args.recording,
+        args.output,
+        sim=args.sim,
+        simulate=args.simulate,
+        run=args.run,
+        spawn=args.open,
+        progress=True,
+    )
+    print(review.table())
+    print(how_to_open(review.path))
+    if args.open and not has_display():
+        print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")
+    return 0
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from analysis.replay import has_display, how_to_open, replay
+
+    path = replay(args.recording, args.output, spawn=args.open, progress=True)
+    print(how_to_open(path))
+    if args.open and not has_display():
+        print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")
+    return 0
+
+
+def run_figures(args: argparse.Namespace) -> int:
+    from sim.errors import ConfigError
+
+    if not args.results and not args.recording:
+        raise ConfigError("figures: give --results CSV and/or --recording MCAP")
+    out = Path(args.output)
+    written = [*study_figures(args.results, out), *recording_figures(args.recording, out)]
+    for path in written:
+        print(path)
+    return 0
+
+
+def study_figures(tables: Sequence[str | Path], out_dir: str | Path) -> list[Path]:
+    """The figures of each results table, per study name (`STUDY_FIGURES_BY_NAME`).
+
+    A table holding one study writes `figN.png`; a table of several studies
+    writes `figN-NAME.png` per study.
+    """
+    from analysis import figures
+    from analysis.errors import AnalysisError
+    from sim.study.results import ResultsTable
+
+    out = Path(out_dir)
+    written: list[Path] = []
+    for table_path in tables:
+        table = ResultsTable(table_path)
+        if not table.path.exists():
+            raise AnalysisError(f"{table.path}: no such results table")
+        rows = [r for r in table.rows() if not r.get("error")]
+        names = sorted({r.get("name", "") for r in rows})
+        if not names:
+            raise AnalysisError(f"{table.path}: no finished case in the results table")
+        with tempfile.TemporaryDirectory() as tmp:
+            for name in names:
+                part = ResultsTable(Path(tmp) / f"{name or 'study'}.csv")
+                for row in rows:
+                    if row.get("name", "") == name:
+                        part.append(row)
+                for fig in STUDY_FIGURES_BY_NAME.get(name, DEFAULT_STUDY_FIGURES):
+                    stem = fig if len(names) == 1 else f"{fig}-{name or 'study'}"
+                    written.append(figures.STUDY_FIGURES[fig](part, out / f"{stem}.png"))
+    return written
+
+
+def recording_figures(recordings: Sequence[str | Path], out_dir: str | Path) -> list[Path]:
+    """Fig. 3b per pipe diameter: P(l) of every recording in that pipe (experiments
+    and simulations, told apart by their "run" metadata), l_h marked, with the
+    theory of the first one's case. One pipe writes fig3b.png, several fig3b-D12.0.png..."""
+    from analysis import figures
+    from analysis.pipeline import analyse
+
+    groups: dict[str, list[Any]] = {}
+    for path in recordings:
+        a = analyse(path)
+        groups.setdefault(f"D{a.case.pipe.inner_diameter_m * 1e3:.1f}", []).append(a)
+    written = []
+    for name, analyses in groups.items():
+        series = []
+        for a in analyses:
+            sim = a.source == "simulation"
+            label = f"{'simulation' if sim else 'experiment'} ({Path(a.path).stem})"
+            c = a.curve
+            series.append(figures.Series(label, c.l_m, c.P_n, a.l_h_m, "o" if not sim else "s"))
+        th = analyses[0].theory
+        stem = "fig3b" if len(groups) == 1 else f"fig3b-{name}"
+        written.append(
+            figures.fig3b(
+                series,
+                Path(out_dir) / f"{stem}.png",
+                EI=th["EI"],
+                w=th["w"],
+                dr=th["dr"],
+                mu=th["mu"],
+            )  # fmt: skip
+        )
+    return written

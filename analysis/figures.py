@@ -83,7 +83,8 @@ def fig3b(
     ax.set_ylabel("injection force P (mN)")
     finite = [np.nanmax(s.P_n) for s in series if len(s.P_n)]
     top = max([*finite, 3 * theory.helical_load(EI, w, dr)]) * 1e3
-    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]), top=1.1 * top)
+    lowest = min([0.0, *(float(np.nanmin(s.P_n)) for s in series if len(s.P_n))]) * 1e3
+    ax.set_ylim(bottom=lowest - 0.03 * top, top=1.1 * top)  # not the diverging theory's
     ax.legend(fontsize=7)
     ax.set_title("Injection force (paper Fig. 3b)")
     return _save(fig, Path(path))
