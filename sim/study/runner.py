@@ -40,9 +40,8 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
     }  # fmt: skip
     t0 = time.perf_counter()
     try:
-        if sc.stop == "helical":
-            case = case.with_overrides({"numerics.stop_at": "helical"})
-        result = simulate(case)
+        # "helical": stop 2 cm after l_h, enough for the P_h window of section 5.2
+        result = simulate(case, stop_after_helical_m=0.02 if sc.stop == "helical" else None)
     except LockupError as exc:
         row["error"] = str(exc)
         row["wall_time_s"] = time.perf_counter() - t0

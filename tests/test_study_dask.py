@@ -1,0 +1,80 @@
+"""Studies on a local Dask cluster of two workers; a killed study resumes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sim.errors import ConfigError
+from sim.study import ResultsTable, load_spec, run_study
+from sim.study.runner import dask_client
+
+SPEC = """
+name = "tiny"
+base = "paper-D21.7"
+stop = "helical"
+[set]
+"injection.speed_m_s" = 0.2
+[grid]
+"pipe.inner_diameter_m" = {diameters}
+"""
+
+
+def _spec(tmp_path, diameters):
+    path = tmp_path / "tiny.toml"
+    path.write_text(SPEC.format(diameters=diameters))
+    return path
+
+
+def test_study_on_two_workers_against_theory(tmp_path):
+    path = _spec(tmp_path, "[21.7e-3, 33.6e-3]")
+    table = run_study(load_spec(path), workers=2, progress=False)
+    assert table.path == tmp_path / "tiny.results.csv"
+    rows = table.rows()
+    assert len(rows) == 2 and not any(r["error"] for r in rows)
+    for r in rows:
+        assert float(r["l_h_m"]) > 0.2
+        assert float(r["l_h_ratio"]) == pytest.approx(float(r["l_h_m"]) / float(r["l_h_theory_m"]))
+        assert r["stop_reason"] == "helical_initiation"
+        assert r["version"] and float(r["wall_time_s"]) > 0
+    # rerun: everything is done, nothing is recomputed
+    before = path.with_suffix(".results.csv").read_text()
+    run_study(load_spec(path), workers=2, progress=False)
+    assert path.with_suffix(".results.csv").read_text() == before
+
+
+def test_killed_study_resumes_without_recomputing(tmp_path):
+    path = _spec(tmp_path, "[33.6e-3, 30.0e-3, 27.0e-3]")
+    results = tmp_path / "tiny.results.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim.cli", "study", str(path), "--workers", "1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline:
+            if len(ResultsTable(results).rows()) >= 1:
+                break
+            assert proc.poll() is None, "the study ended before it could be killed"
+            time.sleep(0.05)
+        else:
+            pytest.fail("no case finished within 240 s")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    done = ResultsTable(results).rows()
+    assert 1 <= len(done) < 3
+    run_study(load_spec(path), workers=2, progress=False)
+    rows = ResultsTable(results).rows()
+    assert len(rows) == 3
+    assert len({r["key"] for r in rows}) == 3
+    assert rows[: len(done)] == done  # the killed study's rows are kept, not recomputed
+
+
+def test_unreachable_scheduler_is_a_one_line_error():
+    message = r"--scheduler tcp://127.0.0.1:1: unreachable"
+    with pytest.raises(ConfigError, match=message), dask_client("tcp://127.0.0.1:1", None):
+        pass
