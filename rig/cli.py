@@ -1,9 +1,204 @@
-"""Subcommands of `lockup` owned by `rig`."""
+"""`lockup rig ...`: run a test on the rig, or check its devices.
+
+    lockup rig run --config rig.toml          the test protocol (paper section 3.3)
+    lockup rig check --config rig.toml        list devices, firmware, calibration; self-test
+
+`--emulated` runs either against the emulated devices (GRBL and DAQ emulators
+on ptys, the closed-form force of Eqs. 6-9) instead of hardware. Devices are
+built by a factory chosen by name (`DEVICE_FACTORIES`): the virtual rig adds
+its own there.
+"""
 
 from __future__ import annotations
 
+import argparse
+import time
 from typing import Any
+
+from rig.clock import Clock
+from rig.config import RigConfig
+from rig.devices import DeviceFactory, RigDevices
+
+
+def _emulated(config: RigConfig, clock: Clock) -> RigDevices:
+    from rig.emulators.rig import open_emulated_devices
+
+    emu = open_emulated_devices(config, clock, camera_size_px=(320, 64))
+    emu.devices.closers += [emu.grbl.close, emu.daq.close]
+    return emu.devices
+
+
+def _real(config: RigConfig, clock: Clock) -> RigDevices:
+    from rig.devices import open_devices
+
+    return open_devices(config, clock)
+
+
+DEVICE_FACTORIES: dict[str, DeviceFactory] = {"rig": _real, "emulated": _emulated}
 
 
 def register(subparsers: Any) -> None:
-    """Add rig's subcommands to `lockup` (none yet)."""
+    """Add `lockup rig {run,check}`."""
+    p = subparsers.add_parser(
+        "rig",
+        help="run a test on the rig, or check its devices",
+        description="Drive the injectors, acquire force (1 kHz) and video (59.94 fps), "
+        "and run the paper's test protocol safely.",
+    )
+    sub = p.add_subparsers(dest="rig_command", metavar="ACTION", required=True)
+    for name, help_ in (
+        ("run", "run a test: operator steps, then N runs of tare, inject, withdraw"),
+        ("check", "list the devices, their firmware and calibration; a short self-test"),
+    ):
+        q = sub.add_parser(name, help=help_, description=help_)
+        q.add_argument("--config", metavar="FILE", help="rig.toml (default: built-in defaults)")
+        q.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="SECTION.FIELD=VALUE",
+            help="override a field, e.g. --set protocol.runs=3 or --set case.pipe.length_m=2",
+        )
+        q.add_argument(
+            "--devices",
+            choices=sorted(DEVICE_FACTORIES),
+            default="rig",
+            help="which devices: the real rig (default) or emulated ones",
+        )
+        q.add_argument(
+            "--emulated", action="store_const", const="emulated", dest="devices",
+            help="same as --devices emulated",
+        )  # fmt: skip
+        q.add_argument(
+            "--speedup",
+            type=float,
+            default=1.0,
+            help="run the clock this much faster than real time (emulated devices only)",
+        )
+        if name == "run":
+            q.add_argument(
+                "--output", metavar="PATH", help="the recording (default: in output_dir)"
+            )
+            q.add_argument("--runs", type=int, help="injections in this test (protocol.runs)")
+            q.add_argument("--yes", action="store_true", help="assume the manual steps are done")
+            q.set_defaults(handler=run)
+        else:
+            q.add_argument("--self-test-s", type=float, default=1.0, help="length of the self-test")
+            q.set_defaults(handler=check)
+
+
+def _config(args: argparse.Namespace) -> RigConfig:
+    from sim.commands import _parse_value
+    from sim.errors import ConfigError
+
+    config = RigConfig.load(args.config) if args.config else RigConfig()
+    overrides: dict[str, Any] = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE")
+        overrides[key.strip()] = _parse_value(value.strip())
+    if getattr(args, "runs", None) is not None:
+        overrides["protocol.runs"] = args.runs
+    return config.with_overrides(overrides) if overrides else config
+
+
+def _clock(args: argparse.Namespace) -> Clock:
+    from sim.errors import ConfigError
+
+    if args.speedup != 1.0 and args.devices == "rig":
+        raise ConfigError(f"--speedup {args.speedup:g}: real hardware runs at 1 (use --emulated)")
+    return Clock(speedup=args.speedup)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rig.protocol import ConsoleOperator, run_test
+
+    config = _config(args)
+    clock = _clock(args)
+    devices = DEVICE_FACTORIES[args.devices](config, clock)
+    try:
+        result = run_test(config, devices, ConsoleOperator(assume_yes=args.yes), args.output)
+    finally:
+        devices.close()
+    print(f"recording: {result.path}")
+    for o in result.runs:
+        print(
+            f"  run {o.run}: {o.stop_reason} at {o.injected_length_m:.3f} m, "
+            f"tare {o.tare_n:.3f} N, max force {o.max_force_n:.3f} N"
+        )
+    s = result.sync
+    print(
+        "  sync: force stamps within {} ms (p99 arrival lag {} ms), injector stamps +-{} ms "
+        "(p99), {} frames, {} dropped; DAQ: {} dropped, {} CRC errors".format(
+            s.get("latency_p50_ms", "?"),
+            s.get("latency_p99_ms", "?"),
+            s.get("injector_stamp_uncertainty_p99_ms", "?"),
+            s.get("camera_frames", "0"),
+            s.get("camera_dropped", "0"),
+            s.get("daq_dropped", "?"),
+            s.get("daq_crc_errors", "?"),
+        )
+    )
+    return 0
+
+
+def check(args: argparse.Namespace) -> int:
+    """Devices found, firmware and calibration, then a self-test of each stream."""
+    import numpy as np
+    import serial.tools.list_ports
+
+    from rig.camera import FrameDropDetector
+
+    config = _config(args)
+    clock = _clock(args)
+    if args.devices == "rig":
+        ports = list(serial.tools.list_ports.comports())
+        print("serial ports found:" if ports else "serial ports found: none")
+        for p in ports:
+            print(f"  {p.device}: {p.description}")
+    devices = DEVICE_FACTORIES[args.devices](config, clock)
+    try:
+        for name, info in devices.describe().items():
+            print(f"{name}:")
+            for k, v in info.items():
+                print(f"  {k:<28s} {v}")
+        print("self-test:")
+        st = devices.injector.status()
+        print(f"  injector    state {st.state}, MPos {st.mpos_mm}, round trip "
+              f"{st.round_trip_ns * 1e-6:.2f} ms")  # fmt: skip
+        batches: list[Any] = []
+        devices.loadcell.start(batches.append)
+        drops = FrameDropDetector(config.camera.fps)
+        n_frames = 0
+        t_end = time.monotonic() + clock.real_s(args.self_test_s)
+        if devices.camera is not None:
+            while time.monotonic() < t_end:
+                frame = devices.camera.read()
+                if frame is None:
+                    break
+                n_frames += 1
+                drops.add(frame.device_t_ns if frame.device_t_ns is not None else frame.t_ns)
+        else:
+            time.sleep(max(0.0, t_end - time.monotonic()))
+        devices.loadcell.stop()
+        if devices.loadcell.error is not None:
+            raise devices.loadcell.error
+        stats = devices.loadcell.stats()
+        n = int(stats["frames"])
+        force = np.concatenate([b.force_n for b in batches]) if batches else np.zeros(0)
+        rate = n / args.self_test_s
+        print(
+            f"  load cell   {n} samples in {args.self_test_s:g} s ({rate:.0f} Hz), "
+            f"{stats['dropped']} dropped, {stats['crc_errors']} CRC errors, "
+            f"force {force.mean() if len(force) else float('nan'):.4f} N "
+            f"+- {force.std() if len(force) else float('nan'):.4f} N"
+        )
+        if devices.camera is not None:
+            print(
+                f"  camera      {n_frames} frames ({n_frames / args.self_test_s:.2f} fps), "
+                f"{drops.dropped} dropped"
+            )
+    finally:
+        devices.close()
+    return 0

@@ -1,0 +1,145 @@
+"""The set of devices a test runs on, and how it is built from the configuration.
+
+`open_devices(config, clock)` opens the real hardware named in rig.toml. The
+emulated rig (`rig.emulators.rig.open_emulated_devices`) and the virtual rig
+build the same `RigDevices` from emulators instead: the protocol cannot tell.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import serial
+
+from rig.camera import Camera, OpenCvCamera
+from rig.clock import Clock
+from rig.config import RigConfig
+from rig.daq import DaqLoadCell
+from rig.errors import DeviceError
+from rig.grbl import GrblDriver, GrblInjector
+
+
+@dataclass
+class RigDevices:
+    """Connected devices: the injectors, the load cell, the camera (optional)."""
+
+    clock: Clock
+    injector: GrblInjector
+    loadcell: DaqLoadCell
+    camera: Camera | None
+    source: str = "rig"  # the recording's run.source: "rig" | "emulated" | "virtual-rig"
+    closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def describe(self) -> dict[str, dict[str, str]]:
+        """What `lockup rig check` prints and the recording stores."""
+        drv, daq = self.injector.driver, self.loadcell
+        cal = daq.calibration
+        out = {
+            "injector": {
+                "port": str(getattr(drv.port, "port", "?")),
+                "firmware": f"Grbl {drv.version}",
+                "build": " ".join(drv.build_info),
+                "mode": self.injector.config.mode,
+                "slave_axis": self.injector.config.slave_axis,
+                "master_axis": self.injector.config.master_axis,
+                "slave_steps_per_mm": f"{self.injector.config.slave_steps_per_mm:g}",
+                "master_steps_per_mm": f"{self.injector.config.master_steps_per_mm:g}",
+            },
+            "loadcell": {
+                "port": str(getattr(daq.port, "port", "?")),
+                "firmware": daq.info.firmware if daq.info else "?",
+                "device_id": daq.info.device_id if daq.info else "?",
+                "protocol": str(daq.info.protocol) if daq.info else "?",
+                "rate_hz": f"{daq.info.rate_hz:g}" if daq.info else "?",
+                "gain_n_per_count": f"{cal.gain_n_per_count:.6g}",
+                "offset_n": f"{cal.offset_n:.6g}",
+                "calibration_max_residual_n": f"{cal.max_residual_n:.3g}",
+            },
+        }
+        if self.camera is not None:
+            out["camera"] = self.camera.describe()
+        return out
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.loadcell.close()
+        with contextlib.suppress(Exception):
+            self.injector.driver.close()
+        if self.camera is not None:
+            with contextlib.suppress(Exception):
+                self.camera.close()
+        for close in reversed(self.closers):
+            with contextlib.suppress(Exception):
+                close()
+
+
+def _open_serial(port: str, baud: int, what: str, key: str) -> serial.SerialBase:
+    if not port:
+        raise DeviceError(f"{key} is not set: name the {what}'s serial port in rig.toml")
+    try:
+        return serial.serial_for_url(port, baudrate=baud, timeout=0.02)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise DeviceError(f"{key} = {port!r}: cannot open the {what} ({exc})") from None
+
+
+def connect(
+    config: RigConfig,
+    clock: Clock,
+    injector_port: serial.SerialBase,
+    loadcell_port: serial.SerialBase,
+    camera: Camera | None,
+    source: str,
+) -> RigDevices:
+    """Drivers on already-open transports: handshakes, GRBL settings, camera open."""
+    driver = GrblDriver(injector_port, clock, response_timeout_s=config.injector.response_timeout_s)
+    lc = config.loadcell
+    daq = DaqLoadCell(
+        loadcell_port,
+        clock,
+        lc.calibration_model,
+        rate_hz=lc.rate_hz,
+        stall_timeout_s=lc.stall_timeout_s,
+    )
+    devices = RigDevices(clock, GrblInjector(driver, config.injector), daq, camera, source)
+    try:
+        driver.connect()
+        if config.injector.write_settings:
+            devices.injector.configure()
+        daq.handshake()
+        if camera is not None:
+            camera.open()
+    except BaseException:
+        devices.close()
+        raise
+    return devices
+
+
+def open_devices(config: RigConfig, clock: Clock) -> RigDevices:
+    """The real rig: the ports and the camera source named in rig.toml."""
+    inj = _open_serial(config.injector.port, config.injector.baud, "GRBL board", "injector.port")
+    try:
+        daq = _open_serial(
+            config.loadcell.port, config.loadcell.baud, "load cell DAQ", "loadcell.port"
+        )
+    except DeviceError:
+        inj.close()
+        raise
+    cam_cfg = config.camera
+    camera = (
+        OpenCvCamera(
+            cam_cfg.source,
+            clock,
+            width_px=cam_cfg.width_px,
+            height_px=cam_cfg.height_px,
+            fps=cam_cfg.fps,
+        )
+        if cam_cfg.enabled
+        else None
+    )
+    return connect(config, clock, inj, daq, camera, "rig")
+
+
+DeviceFactory = Callable[[RigConfig, Clock], RigDevices]
+"""What builds the devices for a test (real, emulated, virtual): the CLI's seam."""

@@ -1,0 +1,92 @@
+"""An emulated camera behind the `rig.camera.Camera` interface.
+
+Frames come at `fps` on the rig clock; each carries the device's own stamp
+(the nominal exposure time) and the host's stamp at grab. The picture comes
+from `physics.frame(t, injected_length)` or, without one, a synthetic view of
+an empty pipe. `drop(n)` loses the next n frames (the sequence counter still
+advances, as a real camera's would).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+import numpy as np
+
+from rig.camera import Frame
+from rig.clock import Clock
+from rig.emulators.physics import FramePhysics
+
+
+class EmulatedCamera:
+    def __init__(
+        self,
+        clock: Clock,
+        physics: FramePhysics | None = None,
+        length_source: Callable[[int], float] = lambda t_ns: 0.0,
+        *,
+        fps: float = 60000 / 1001,
+        width_px: int = 320,
+        height_px: int = 64,
+    ) -> None:
+        self.clock = clock
+        self.physics = physics
+        self.length_source = length_source
+        self.fps = fps
+        self.period_ns = 1e9 / fps
+        self.width_px, self.height_px = width_px, height_px
+        self._t0_ns = 0
+        self._index = 0
+        self._drop = 0
+        self._lock = threading.Lock()
+        self.dropped: list[int] = []
+        self._closed = threading.Event()
+        self._background = self._empty_pipe()
+
+    def _empty_pipe(self) -> np.ndarray:
+        img = np.full((self.height_px, self.width_px), 200, dtype=np.uint8)
+        img[self.height_px // 4, :] = 60
+        img[3 * self.height_px // 4, :] = 60
+        return img
+
+    def drop(self, n: int = 1) -> None:
+        with self._lock:
+            self._drop += n
+
+    def open(self) -> None:
+        self._t0_ns = self.clock.now_ns()
+        self._index = 0
+
+    def read(self) -> Frame | None:
+        while not self._closed.is_set():
+            device_t = self._t0_ns + int(round(self._index * self.period_ns))
+            self.clock.sleep_until(device_t)
+            index = self._index
+            self._index += 1
+            with self._lock:
+                if self._drop:
+                    self._drop -= 1
+                    self.dropped.append(index)
+                    continue
+            image = None
+            if self.physics is not None:
+                image = self.physics.frame(device_t, self.length_source(device_t))
+            if image is None:
+                image = self._background.copy()
+                col = index % self.width_px
+                image[self.height_px // 2, col] = 0
+            return Frame(self.clock.now_ns(), index, device_t, image)
+        return None
+
+    def close(self) -> None:
+        self._closed.set()
+
+    def describe(self) -> dict[str, str]:
+        return {
+            "backend": "emulated",
+            "source": "emulator",
+            "width_px": str(self.width_px),
+            "height_px": str(self.height_px),
+            "fps": f"{self.fps:.5f}",
+        }

@@ -1,0 +1,43 @@
+"""`lockup rig check` and `lockup rig run` against the emulated devices."""
+
+import subprocess
+import sys
+
+from sim.cli import main
+from sim.recording import RecordingReader
+
+
+def test_check_lists_devices_and_self_tests(capsys):
+    assert main(["rig", "check", "--emulated", "--speedup", "4", "--self-test-s", "0.5"]) == 0
+    out = capsys.readouterr().out
+    for text in ("firmware", "Grbl 1.1h", "emu-1.0", "gain_n_per_count", "self-test:", "0 dropped"):
+        assert text in out
+    assert "load cell   " in out and "camera      " in out
+
+
+def test_run_writes_a_recording(tmp_path, capsys):
+    path = tmp_path / "t.mcap"
+    args = ["rig", "run", "--emulated", "--speedup", "10", "--yes", "--runs", "1",
+            "--set", "protocol.tare_s=1", "--set", "case.injection.target_length_m=0.2",
+            "--set", "camera.width_px=160", "--set", "camera.height_px=48",
+            "--output", str(path)]  # fmt: skip
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"recording: {path}" in out and "run 1: target_reached at 0.200 m" in out
+    kinds = [e.kind for e in RecordingReader(path).events()]
+    assert kinds.count("run_start") == 1 and kinds.count("run_end") == 1
+
+
+def test_errors_are_one_line():
+    cases = [
+        (["--set", "case.injection.target_length_m=3"], "the pipe's length and the spool's"),
+        (["--speedup", "5"], "real hardware runs at 1"),
+        ([], "injector.port is not set"),
+    ]
+    for extra, message in cases:
+        r = subprocess.run(
+            [sys.executable, "-m", "sim.cli", "rig", "check", *extra],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert r.returncode == 2, r.stderr
+        assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr

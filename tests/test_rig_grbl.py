@@ -1,0 +1,162 @@
+"""The GRBL driver: exact bytes of each command, and its behaviour against the
+GRBL 1.1 emulator on a pty (motion, hold/resume, reset, alarms, lost link)."""
+
+import math
+import time
+
+import pytest
+
+from rig.clock import Clock
+from rig.config import InjectorConfig
+from rig.emulators.grbl import GrblEmulator
+from rig.emulators.pty import PtyPort
+from rig.errors import GrblAlarm, GrblCommandError, LinkLost
+from rig.grbl import GrblDriver, GrblInjector, parse_status
+
+
+@pytest.fixture
+def grbl():
+    clock = Clock()
+    port = PtyPort()
+    emu = GrblEmulator(port, clock)
+    driver = GrblDriver(port.open_host(), clock, response_timeout_s=1.0)
+    driver.connect()
+    inj = GrblInjector(driver, InjectorConfig(acceleration_m_s2=2.0))
+    yield inj, emu
+    driver.close()
+    emu.close()
+
+
+def _sent(emu):
+    return b"".join(chunk for _, chunk in emu.rx_log)
+
+
+def test_move_line_uses_the_vector_feed():
+    inj = GrblInjector(None, InjectorConfig())  # type: ignore[arg-type]
+    # 0.1 m/s on each of two axes: F = v sqrt 2 = 8485.281 mm/min.
+    assert inj.move_line(0.25, 0.1) == "G91 G21 G1 X250.0000 Y250.0000 F8485.281"
+    ganged = GrblInjector(None, InjectorConfig(mode="ganged"))  # type: ignore[arg-type]
+    assert ganged.move_line(-0.01, 0.05) == "G91 G21 G1 Y-10.0000 F3000.000"
+    with pytest.raises(Exception, match=r"injector speed = 0.3 m/s: allowed range \(0, 0.2\]"):
+        inj.move_line(0.1, 0.3)
+
+
+def test_parse_status():
+    st = parse_status("<Hold:0|MPos:1.500,-2.000,0.000|FS:120,0|WCO:0,0,0>", 5, 2)
+    assert (st.state, st.mpos_mm, st.feed_mm_min, st.t_ns) == ("Hold:0", (1.5, -2.0, 0.0), 120, 5)
+    assert st.axis_mm("Y") == -2.0
+
+
+def test_connect_and_configure_send_exact_bytes(grbl):
+    inj, emu = grbl
+    assert inj.driver.version == "1.1h"
+    assert inj.driver.build_info == ["[VER:1.1h.20190825:]", "[OPT:V,15,128]"]
+    inj.configure()
+    sent = _sent(emu)
+    assert sent.startswith(b"\x18$I\n")
+    assert sent.endswith(
+        b"$10=1\n$13=0\n$100=93.0000\n$110=12000.000\n$120=2000.000\n"
+        b"$101=93.0000\n$111=12000.000\n$121=2000.000\n"
+    )
+    assert emu.settings[101] == 93.0 and emu.settings[121] == 2000.0
+
+
+def test_realtime_bytes(grbl):
+    inj, emu = grbl
+    n = len(_sent(emu))
+    inj.driver.feed_hold()
+    inj.driver.resume()
+    inj.driver.jog_cancel()
+    inj.driver.query_status()
+    time.sleep(0.05)
+    assert _sent(emu)[n:] == b"!~\x85?"
+
+
+def test_move_both_axes_at_the_commanded_speed(grbl):
+    inj, emu = grbl
+    inj.configure()
+    inj.zero()
+    inj.move(0.05, 0.1)
+    time.sleep(0.25)
+    st = inj.status()
+    assert st.state == "Run"
+    assert st.feed_mm_min == pytest.approx(0.1 * 60e3 * math.sqrt(2), rel=1e-3)
+    slave, master = inj.positions_m(st)
+    assert slave == pytest.approx(master)
+    # The stamp is mid-way through the query: position error below v * round trip.
+    assert emu.axis_mm("Y", st.t_ns) == pytest.approx(
+        st.axis_mm("Y"), abs=100 * st.round_trip_ns * 1e-9 + 1e-3
+    )
+    time.sleep(0.5)
+    st = inj.status()
+    assert st.state == "Idle" and inj.injected_length_m(st) == pytest.approx(0.05)
+
+
+def test_feed_hold_resume_and_stop(grbl):
+    inj, emu = grbl
+    inj.configure()
+    inj.move(0.1, 0.1)
+    time.sleep(0.2)
+    inj.hold()
+    time.sleep(0.15)
+    st = inj.status()
+    assert st.state == "Hold:0"
+    held = st.axis_mm("Y")
+    time.sleep(0.1)
+    assert inj.status().axis_mm("Y") == held
+    inj.driver.resume()
+    time.sleep(0.1)
+    assert inj.status().state == "Run"
+    inj.stop()  # hold, then a reset in Hold:0: no alarm, position kept
+    st = inj.status()
+    assert st.state == "Idle" and inj.driver.alarm is None
+    assert 0 < st.axis_mm("Y") < 100
+
+
+def test_soft_reset_while_moving_raises_alarm_3(grbl):
+    inj, emu = grbl
+    alarms = []
+    inj.driver.on_alarm = alarms.append
+    inj.move(0.1, 0.1)
+    time.sleep(0.1)
+    inj.driver.soft_reset()
+    time.sleep(0.1)
+    assert [a.code for a in alarms] == [3]
+    assert "Reset while in motion" in str(alarms[0])
+    with pytest.raises(GrblAlarm, match="ALARM:3"):
+        inj.move(0.01, 0.1)  # error:9 in Alarm is raised as the alarm
+    inj.driver.unlock()
+    inj.move(0.001, 0.1)
+
+
+def test_alarm_is_surfaced_with_grbl_meaning(grbl):
+    inj, emu = grbl
+    alarms = []
+    inj.driver.on_alarm = alarms.append
+    inj.move(0.1, 0.1)
+    time.sleep(0.1)
+    emu.alarm(1)
+    time.sleep(0.05)
+    assert str(alarms[0]).startswith("injector controller ALARM:1: Hard limit triggered")
+    assert inj.status().state == "Alarm"
+
+
+def test_error_reply_is_raised_with_meaning(grbl):
+    inj, _ = grbl
+    with pytest.raises(
+        GrblCommandError, match=r"'G1 X1': error:22: Feed rate has not yet been set"
+    ):
+        inj.driver.send("G1 X1")
+    with pytest.raises(GrblCommandError, match="error:3"):
+        inj.driver.send("$999=1")
+
+
+def test_unplugged_controller_is_a_lost_link(grbl):
+    inj, emu = grbl
+    lost = []
+    inj.driver.on_link_lost = lost.append
+    emu.unplug()
+    time.sleep(0.1)
+    assert len(lost) == 1
+    with pytest.raises(LinkLost):
+        inj.status()
