@@ -20,7 +20,13 @@ from typing import Any
 from sim.errors import LockupError
 
 # The subcommand modules of `sim`; each has `add_parser(subparsers)`.
-_SIM_COMMANDS = ("sim.commands.theory", "sim.commands.study")
+_SIM_COMMANDS = (
+    "sim.commands.theory",
+    "sim.commands.simulate",
+    "sim.commands.study",
+    "sim.commands.inspect",
+    "sim.commands.recover",
+)
 
 
 def register(subparsers: Any) -> None:
