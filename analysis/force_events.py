@@ -9,8 +9,8 @@ and a simulated recording go through the same code:
   logged position;
 - `force_at`: P_h as the mean (and spread) over |l - l_h| < 2 cm (paper section 5.2);
 - `friction_coefficient`: mu from the slope of the straight regime, P = mu w l (Eq. 6);
-- `lockup_from_force`: where the force runs away (dP/dl far above the straight
-  regime's mu w while injection goes on), and `lockup_from_tip`: where the rod's
+- `lockup_from_force`: where the force runs away and stays up (dP/dl far above
+  the straight regime's mu w while injection goes on), and `lockup_from_tip`: where the rod's
   tip stops advancing while the injector pushes (the experiment's definition).
 """
 
@@ -127,26 +127,33 @@ def lockup_from_force(
     mu_w_n_m: float,
     *,
     after_m: float = 0.0,
-    slope_factor: float = 10.0,
-    span_m: float = 0.01,
+    slope_factor: float = 40.0,
+    span_m: float = 0.02,
 ) -> float | None:
-    """The injected length where P runs away: the first l > after_m from which the
-    slope dP/dl, fitted over `span_m`, exceeds slope_factor x mu w (Eq. 6's slope).
+    """The injected length where P runs away: the first l > after_m from which P
+    rises, over `span_m` of injection, faster than slope_factor x mu w (Eq. 6's
+    slope) and stays up.
 
-    By Eq. 8 the slope is mu dr P^2 / (4 EI) on a helix: twice mu w at P_h and
-    diverging at lock-up; 10 x mu w is reached at about 2.2 P_h. None if the
-    force never runs away.
+    The rise is taken from the mean of the window's first quarter to the minimum
+    of its last quarter, so a spike (the snap to the top at helical initiation, a
+    new helical pitch) does not count; the rig's lock-up stop uses the same rule
+    (`rig.safety.LockupDetector`). By Eq. 8 the slope on a helix is
+    mu dr P^2 / (4 EI): twice mu w at P_h, 40 mu w at about 4.5 P_h, infinite at
+    lock-up (Eq. 9). None if the force never runs away.
     """
-    if len(curve) < 3:
-        return None
-    step = float(np.median(np.diff(curve.l_m)))
-    k = max(2, int(round(span_m / step)))
     l, p = curve.l_m, curve.P_n
-    for i in range(len(l) - k):
+    if len(l) < 8:
+        return None
+    ends = np.searchsorted(l, l + span_m)
+    for i in range(len(l)):
+        j = int(ends[i])
+        if j >= len(l):
+            break
         if l[i] < after_m:
             continue
-        slope = (p[i + k] - p[i]) / (l[i + k] - l[i])
-        if slope > slope_factor * mu_w_n_m:
+        q = max(1, (j - i) // 4)
+        rise = float(np.min(p[j - q + 1 : j + 1]) - np.mean(p[i : i + q]))
+        if rise > slope_factor * mu_w_n_m * (l[j] - l[i]) * 0.75:
             return float(l[i])
     return None
 

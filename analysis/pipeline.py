@@ -683,7 +683,7 @@ def analyse(
 
 
 def runaway_length(
-    curve: fe.ForceCurve, mu_w_n_m: float, *, after_m: float, span_m: float = 0.01
+    curve: fe.ForceCurve, mu_w_n_m: float, *, after_m: float, span_m: float = 0.02
 ) -> float | None:
     """Lock-up from the force: where P runs away (`force_events.lockup_from_force`:
     dP/dl above 10 mu w) and keeps rising, i.e. never falls back below

@@ -4,9 +4,11 @@
     lockup rig check --config rig.toml        list devices, firmware, calibration; self-test
 
 `--emulated` runs either against the emulated devices (GRBL and DAQ emulators
-on ptys, the closed-form force of Eqs. 6-9) instead of hardware. Devices are
-built by a factory chosen by name (`DEVICE_FACTORIES`): the virtual rig adds
-its own there.
+on ptys, the closed-form force of Eqs. 6-9) instead of hardware; `--virtual`
+against the same emulators driven by the simulator (rig/virtual.py). Devices
+are built by a factory chosen by name (`DEVICE_FACTORIES`).
+
+    lockup demo                               the D = 12 mm test on the virtual rig, reviewed
 """
 
 from __future__ import annotations
@@ -34,11 +36,22 @@ def _real(config: RigConfig, clock: Clock) -> RigDevices:
     return open_devices(config, clock)
 
 
-DEVICE_FACTORIES: dict[str, DeviceFactory] = {"rig": _real, "emulated": _emulated}
+def _virtual(config: RigConfig, clock: Clock) -> RigDevices:
+    from rig.virtual import open_virtual_devices
+
+    return open_virtual_devices(config, clock)
+
+
+DEVICE_FACTORIES: dict[str, DeviceFactory] = {
+    "rig": _real,
+    "emulated": _emulated,
+    "virtual": _virtual,
+}
 
 
 def register(subparsers: Any) -> None:
-    """Add `lockup rig {run,check}`."""
+    """Add `lockup rig {run,check}` and `lockup demo`."""
+    _add_demo(subparsers)
     p = subparsers.add_parser(
         "rig",
         help="run a test on the rig, or check its devices",
@@ -67,7 +80,11 @@ def register(subparsers: Any) -> None:
         )
         q.add_argument(
             "--emulated", action="store_const", const="emulated", dest="devices",
-            help="same as --devices emulated",
+            help="same as --devices emulated (force from the closed form)",
+        )  # fmt: skip
+        q.add_argument(
+            "--virtual", action="store_const", const="virtual", dest="devices",
+            help="same as --devices virtual: the emulated devices driven by the simulator",
         )  # fmt: skip
         q.add_argument(
             "--speedup",
@@ -85,6 +102,38 @@ def register(subparsers: Any) -> None:
         else:
             q.add_argument("--self-test-s", type=float, default=1.0, help="length of the self-test")
             q.set_defaults(handler=check)
+
+
+def _add_demo(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="the paper's D = 12 mm test on the virtual rig, recorded and reviewed",
+        description="Simulate the paper's Fig. 3 case, run the test protocol on the virtual rig "
+        "(tare, inject to lock-up, withdraw), write the recording to recordings/ under a new "
+        "name, review it in rerun and print l_h and P_h from the video, the force, the "
+        "simulation and the theory. No hardware or display needed.",
+    )
+    p.add_argument("--pipe-diameter", type=float, default=12.0e-3, metavar="M",
+                   help="pipe inner diameter, m (default 0.012)")  # fmt: skip
+    p.add_argument("--runs", type=int, default=1, help="injections (default 1)")
+    p.add_argument("--speedup", type=float, default=2.0,
+                   help="virtual rig clock speed-up (default 2)")  # fmt: skip
+    p.add_argument("--output-dir", default="recordings", help="where the recording goes")
+    p.add_argument("--open", action="store_true", help="open the rerun viewer (needs a display)")
+    p.set_defaults(handler=demo)
+
+
+def demo(args: argparse.Namespace) -> int:
+    from rig.demo import run_demo
+
+    out = run_demo(pipe_diameter_m=args.pipe_diameter, runs=args.runs, speedup=args.speedup,
+                   output_dir=args.output_dir, open_viewer=args.open)  # fmt: skip
+    print()
+    print(out.table)
+    print(
+        f"\nrecording: {out.recording}\nreview:    {out.review}  (open it with: rerun {out.review})"
+    )
+    return 0
 
 
 def _config(args: argparse.Namespace) -> RigConfig:
@@ -107,7 +156,9 @@ def _clock(args: argparse.Namespace) -> Clock:
     from sim.errors import ConfigError
 
     if args.speedup != 1.0 and args.devices == "rig":
-        raise ConfigError(f"--speedup {args.speedup:g}: real hardware runs at 1 (use --emulated)")
+        raise ConfigError(
+            f"--speedup {args.speedup:g}: real hardware runs at 1 (use --emulated or --virtual)"
+        )
     return Clock(speedup=args.speedup)
 
 

@@ -70,7 +70,7 @@ def test_lockup_from_force_runs_away_before_eq9():
     curve = force_curve(t_ns, force, inj_t, inj_l, tare_n=tare(t_ns, force, 0, int(5e9)))
     l_l = lockup_from_force(curve, p["mu"] * p["w"], after_m=p["l_h"])
     assert l_l is not None
-    # slope 10 mu w is reached at P = sqrt(10) sqrt(4 EI w / dr), between l_h and l_l
+    # a slope of 40 mu w is reached at P = sqrt(40) sqrt(4 EI w / dr), between l_h and l_l
     assert p["l_h"] < l_l < p["l_l"]
     straight = force_curve(t_ns, force, inj_t, inj_l)
     cut = straight.l_m < 0.9 * p["l_h"]

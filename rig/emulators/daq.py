@@ -38,6 +38,7 @@ class DaqEmulator:
         zero_counts: int = 0,
         slack_tension_n: float = 0.0,
         noise_n: float = 0.003,
+        resolution_n: float = 0.0,
         seed: int = 0,
         protocol_version: int = PROTOCOL_VERSION,
         firmware: str = "emu-1.0",
@@ -53,6 +54,7 @@ class DaqEmulator:
         self.zero_counts = zero_counts
         self.slack_tension_n = slack_tension_n
         self.noise_n = noise_n
+        self.resolution_n = resolution_n
         self.rng = np.random.default_rng(seed)
         self.version_line = (
             f"LCDAQ {protocol_version} fw={firmware} rate_hz={rate_hz:g} bits=24 id={device_id}\n"
@@ -173,6 +175,8 @@ class DaqEmulator:
                 f = self.physics.force_n(t, self.length_source(t)) + self.slack_tension_n
                 if noise is not None:
                     f += float(noise[i])
+                if self.resolution_n:  # the sensor's resolution, before the ADC
+                    f = round(f / self.resolution_n) * self.resolution_n
                 frame = encode_sample(seq, self.counts_for(f))
                 if self._corrupt:
                     self._corrupt -= 1

@@ -41,6 +41,7 @@ def open_emulated_devices(
     *,
     slack_tension_n: float = 0.15,
     noise_n: float = 0.003,
+    resolution_n: float = 0.0,
     source: str = "emulated",
     camera_size_px: tuple[int, int] | None = None,
     seed: int = 0,
@@ -49,6 +50,8 @@ def open_emulated_devices(
 
     `physics` has `force_n(t_ns, injected_length_m)` and optionally
     `frame(t_ns, injected_length_m)`; default: the closed-form `TheoryPhysics`.
+    The DAQ emulator adds `slack_tension_n` and Gaussian noise `noise_n` to the
+    force and rounds it to `resolution_n` (0: the ADC's own resolution only).
     """
     physics = physics if physics is not None else TheoryPhysics(config.case)
     master = config.injector.master_axis
@@ -65,6 +68,7 @@ def open_emulated_devices(
         zero_counts=round(cal.to_counts(0.0)),
         slack_tension_n=slack_tension_n,
         noise_n=noise_n,
+        resolution_n=resolution_n,
         seed=seed,
     )
     camera = None
