@@ -358,13 +358,33 @@ class Numerics(_Section):
         1e-4, "phi: sink under self-weight relative to dr (Table 1)", lo=0, hi=0.1, lo_open=True
     )
     restitution: float = num(0.1, "coefficient of restitution of wall impacts (Eq. 17)", lo=0, hi=1)
-    slip_speed_m_s: float = num(
-        1e-4, "speed below which contact is treated as sticking", lo=0, lo_open=True
-    )
     injector: str = choice(
         "clamped", "injector condition: Eq. 14 clamp, or pinned", ("clamped", "pinned")
     )
     material_damping_s: float = num(0.0, "Kelvin-Voigt retardation time (0: off)", lo=0)
+    rotary_inertia_scale: float = num(
+        1.0,
+        "factor on the cross-sections' rotary inertia (> 1 lifts the shear-rotation step limit)",
+        lo=1,
+        hi=1e4,
+    )
+    max_strain: float = num(
+        0.5, "blow-up bound on any stretch or shear strain", lo=0, hi=10, lo_open=True
+    )
+    top_height_fraction: float = num(
+        0.95,
+        "z / dr above which a node has reached the top (helical initiation)",
+        lo=0,
+        hi=1,
+        lo_open=True,
+    )
+    max_time_s: float | None = num(
+        None,
+        "end the run at this simulated time (default: 1.5 target length / speed)",
+        lo=0,
+        lo_open=True,
+        optional=True,
+    )
     seed: int = num(0, "seed of the random imperfection", lo=0)
     imperfection: float = num(0.05, "peak lateral perturbation force relative to w", lo=0, hi=10)
     imperfection_decay_s: float = num(1.0, "e-folding time of the perturbation", lo=0, lo_open=True)

@@ -1,0 +1,151 @@
+"""Speed of the engine against PyElastica, and the paper's case to lock-up.
+
+1. The same problem in both codes, in one run: the paper's rod (5 mm elements,
+   100 / 400 / 1600 of them) under gravity, lying on a frictional support and
+   sliding along it at 0.1 m/s, with the same time step and step count.
+   PyElastica: CosseratRod + GravityForces + RodPlaneContactWithAnisotropicFriction
+   on a Plane, PositionVerlet, one Python call per step (its interface).
+   This engine: the same rod on the bottom of a wide pipe (D = 1 m, which the
+   rod sees as a plane), pipe contact and implicit Coulomb friction, all steps
+   in one numba call. Prints ns per element-step for both and the ratio.
+2. The full rod-in-pipe step (contact and friction) in the paper's D = 12 mm
+   case injected to lock-up, warm: wall time and ns per active element-step.
+
+Run: .venv/bin/python benchmarks/bench_engine.py  (PyElastica: pip install
+pyelastica==1.0.0, the `bench` extra; skipped with a message when missing).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from sim.engine import kernels as K
+from sim.engine import simulate
+from sim.engine.run import build_params, resting_sink_m
+from sim.engine.state import Stepper, rod_props, straight_state
+from sim.presets import DEFAULT
+
+SIZES = (100, 400, 1600)
+ELEMENT_M = 5e-3
+SPEED = 0.1
+STEPS = {100: 4000, 400: 2000, 1600: 600}
+SLOPE_RAD = 0.55
+"""The support slopes down along x by more than atan(mu): the rod keeps sliding."""
+GRAVITY = 9.80665 * np.array([math.sin(SLOPE_RAD), 0.0, -math.cos(SLOPE_RAD)])
+
+
+def this_engine(n: int, dt: float, steps: int) -> float:
+    """ns per element-step of this engine on a rod sliding on a wide pipe's bottom."""
+    case = DEFAULT.with_overrides(
+        {"pipe.inner_diameter_m": 1.0, "pipe.inclination_rad": -SLOPE_RAD}
+    )
+    props = rod_props(case.rod, n, ELEMENT_M)
+    z = -(case.dr_m + resting_sink_m(case))
+    state = straight_state(props, (0.0, 0.0, z))
+    state.v[0] = SPEED
+    p = build_params(case, dt, 0.0)
+    p[K.P_IMP_FORCE] = 0.0
+    ip = np.array([K.MODE_FIXED, 1, 0, 0, 0], dtype=np.int64)
+    s = Stepper(props, state, p, ip, n_out=10**6)
+    s.advance(10)  # compile / warm up
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        status = s.advance(s.it + steps)
+        best = min(best, time.perf_counter() - t0)
+        if status != K.OK:
+            raise RuntimeError(f"this engine stopped with status {status} at step {s.it}")
+    sliding = float(s.state.v[0].mean())
+    if not sliding > SPEED:
+        raise RuntimeError(f"rod not sliding as expected (mean v = {sliding:.3g} m/s)")
+    return best / (steps * n) * 1e9
+
+
+def pyelastica(n: int, dt: float, steps: int) -> float | None:
+    """ns per element-step of PyElastica 1.0 on the same rod sliding on a plane."""
+    try:
+        import elastica as ea
+    except ImportError:
+        return None
+    rod_m = DEFAULT.rod
+
+    class Sim(ea.BaseSystemCollection, ea.Forcing, ea.Contact):  # type: ignore[misc]
+        pass
+
+    sim = Sim()
+    rod = ea.CosseratRod.straight_rod(
+        n,
+        np.array([0.0, 0.0, rod_m.radius_m]),
+        np.array([1.0, 0.0, 0.0]),
+        np.array([0.0, 0.0, 1.0]),
+        n * ELEMENT_M,
+        rod_m.radius_m,
+        rod_m.density_kg_m3,
+        youngs_modulus=rod_m.youngs_modulus_pa,
+        shear_modulus=rod_m.shear_modulus,
+    )
+    rod.velocity_collection[0, :] = SPEED
+    sim.append(rod)
+    plane = ea.Plane(plane_origin=np.zeros(3), plane_normal=np.array([0.0, 0.0, 1.0]))
+    sim.append(plane)
+    sim.add_forcing_to(rod).using(ea.GravityForces, acc_gravity=GRAVITY)
+    mu = DEFAULT.friction.mu
+    k = DEFAULT.contact_stiffness_n_m2 * ELEMENT_M
+    sim.detect_contact_between(rod, plane).using(
+        ea.RodPlaneContactWithAnisotropicFriction,
+        k=k,
+        nu=1e-3,
+        slip_velocity_tol=1e-4,
+        static_mu_array=np.array([mu, mu, mu]),
+        kinetic_mu_array=np.array([mu, mu, mu]),
+    )
+    sim.finalize()
+    stepper = ea.PositionVerlet()
+    t = np.float64(0.0)
+    for _ in range(10):  # compile / warm up
+        t = stepper.step(sim, t, np.float64(dt))
+    best = math.inf
+    for _ in range(2):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            t = stepper.step(sim, t, np.float64(dt))
+        best = min(best, time.perf_counter() - t0)
+    return best / (steps * n) * 1e9
+
+
+def main() -> None:
+    from sim.engine import choose_dt
+
+    dt = choose_dt(DEFAULT)
+    print(f"rod on a frictional support, dt = {dt:.3g} s (this engine's automatic step)")
+    print(
+        f"{'elements':>9s} {'steps':>6s} {'this ns/el-step':>16s} {'PyElastica':>11s} {'ratio':>7s}"
+    )
+    missing = False
+    for n in SIZES:
+        steps = STEPS[n]
+        ours = this_engine(n, dt, steps)
+        ref = pyelastica(n, dt, steps)
+        if ref is None:
+            missing = True
+            print(f"{n:>9d} {steps:>6d} {ours:>16.1f} {'-':>11s} {'-':>7s}")
+        else:
+            print(f"{n:>9d} {steps:>6d} {ours:>16.1f} {ref:>11.1f} {ref / ours:>6.1f}x")
+    if missing:
+        print("PyElastica is not installed: pip install pyelastica==1.0.0 (the `bench` extra)")
+
+    simulate(DEFAULT.with_overrides({"injection.target_length_m": 0.05}))  # warm the cache
+    r = simulate(DEFAULT)
+    m = r.metadata
+    print(
+        f"\npaper D = 12 mm case to {r.events.stop_reason} at l = {r.injected_length_m[-1]:.3f} m: "
+        f"wall {m['wall_time_s']:.2f} s, {m['steps']} steps, "
+        f"{m['ns_per_element_step']:.1f} ns per active element-step (contact + friction)"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+"""The explicit time step's stability limit (facts file, "Numerics").
+
+Three modes bound the step of the symplectic-Euler integrator (dt < 2 / omega):
+
+* the axial wave across one element, omega_ax = 2 c / dx with c = sqrt(E / rho);
+* the shear-rotation mode of one element, omega_sh = 2 c_shear / r with
+  c_shear = sqrt(G / rho), independent of dx (it is what blows up first for a
+  rod of 100 elements per metre at dt = 0.5 dx / c); it falls as
+  1 / sqrt(numerics.rotary_inertia_scale);
+* the wall's penalty spring on a node, omega_c = sqrt(k / (rho A)).
+
+They are combined as dt_crit = 2 / sqrt(omega_ax^2 + omega_sh^2 + omega_c^2),
+then reduced for viscous terms (Kelvin-Voigt damping tau and the contact
+damping C): a damped explicit oscillator is stable for dt < 2 (sqrt(1 + z^2) -
+z) / omega where z = omega tau / 2 is its damping ratio.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sim.errors import ConfigError
+from sim.model import Case
+
+
+@dataclass(frozen=True)
+class StepLimit:
+    """The limits behind the automatic step, all in seconds or rad/s."""
+
+    omega_axial: float
+    omega_shear: float
+    omega_contact: float
+    damping_ratio: float
+    dt_crit_s: float
+
+    def describe(self) -> str:
+        return (
+            f"stability limit {self.dt_crit_s:.3g} s (axial wave {2 / self.omega_axial:.3g} s, "
+            f"shear-rotation {2 / self.omega_shear:.3g} s, contact "
+            f"{2 / self.omega_contact if self.omega_contact > 0 else math.inf:.3g} s, "
+            f"damping ratio {self.damping_ratio:.2g})"
+        )
+
+
+def contact_damping_ratio(restitution: float) -> float:
+    """zeta of a spring-dashpot impact with coefficient of restitution e (Eq. 17)."""
+    if restitution <= 0.0:
+        return 1.0
+    ln_e = math.log(restitution)
+    return -ln_e / math.sqrt(math.pi**2 + ln_e**2)
+
+
+def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
+    """The stability limit of `case` at its element length (or the one given)."""
+    rod = case.rod
+    dx = case.numerics.element_length_m if element_length_m is None else element_length_m
+    c = rod.bar_sound_speed
+    c_shear = math.sqrt(rod.shear_modulus / rod.density_kg_m3)
+    omega_ax = 2 * c / dx
+    omega_sh = 2 * c_shear / rod.radius_m / math.sqrt(case.numerics.rotary_inertia_scale)
+    omega_c = math.sqrt(case.contact_stiffness_n_m2 / rod.mass_per_length)
+    omega = math.sqrt(omega_ax**2 + omega_sh**2 + omega_c**2)
+    zeta = omega * case.numerics.material_damping_s / 2
+    zeta += contact_damping_ratio(case.numerics.restitution) * omega_c / omega
+    dt_crit = 2 / omega * (math.sqrt(1 + zeta**2) - zeta)
+    return StepLimit(omega_ax, omega_sh, omega_c, zeta, dt_crit)
+
+
+def choose_dt(case: Case, element_length_m: float | None = None) -> float:
+    """The time step: `numerics.dt_s` if set (refused beyond the limit), else the
+    limit times `numerics.dt_safety`."""
+    lim = step_limit(case, element_length_m)
+    dt = case.numerics.dt_s
+    if dt is None:
+        return lim.dt_crit_s * case.numerics.dt_safety
+    if dt > lim.dt_crit_s:
+        raise ConfigError(
+            f"numerics.dt_s = {dt!r}: allowed range (0, {lim.dt_crit_s:.4g}] ({lim.describe()}; "
+            "leave it unset for the automatic step)"
+        )
+    return dt
