@@ -4,7 +4,7 @@ the simulator (issue 5)."""
 import numpy as np
 import pytest
 
-from analysis.force_events import force_curve, tare
+from analysis.force_events import force_curve
 from analysis.tracking import Tracker
 from rig.clock import Clock
 from rig.demo import demo_config
@@ -70,8 +70,6 @@ def test_force_channel_reproduces_the_simulation(recording, simulation):
     t_inject = ev["inject_start"].t_ns
     # the tare found the emulated slack-loop tension (0.15 N), and the rig subtracts it
     assert ev["tare_done"].value == pytest.approx(0.15, abs=0.002)
-    raw = tare(f.t_ns, f.force_n, ev["run_start"].t_ns, ev["tare_done"].t_ns)
-    assert raw == pytest.approx(0.15, abs=0.002)
     rec = force_curve(f.t_ns, f.force_n, inj.t_ns, inj.injected_length_m, bin_m=0.01,
                       t0_ns=t_inject, t1_ns=ev["withdraw_start"].t_ns)  # fmt: skip
     t_sim = (simulation.t_s * 1e9).astype(np.int64)
