@@ -159,7 +159,10 @@ def recording_figures(recordings: Sequence[str | Path], out_dir: str | Path) -> 
         series = []
         for a in analyses:
             sim = a.source == "simulation"
-            label = f"{'simulation' if sim else 'experiment'} ({Path(a.path).stem})"
+            kind = {"simulation": "simulation", "virtual-rig": "virtual rig"}.get(
+                a.source, "experiment"
+            )
+            label = f"{kind} ({Path(a.path).stem})"
             c = a.curve
             series.append(figures.Series(label, c.l_m, c.P_n, a.l_h_m, "o" if not sim else "s"))
         th = analyses[0].theory
