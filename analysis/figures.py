@@ -3,7 +3,8 @@
 Each function writes one PNG and returns its path:
 
 - `fig3b`: P against l for one or more force curves, l_h marked, Eq. 6 and Eq. 8;
-- `fig4`: l_h / lambda against xi_dr with Eq. 21 and its envelope for mu +- dmu;
+- `fig4`: l_h / lambda against xi_dr with Eq. 21 and its envelope for mu +- dmu,
+  and Eq. 21 times the finite-column delay of the onset (`sim/column.py`);
 - `fig5`: the dimensionless P_h of Eq. 22 against xi_dr;
 - `fig6`: l_h / lambda against the dimensionless speed eta, per clearance;
 - `fig7`: l_l / lambda against kappa_n lambda, with Eq. 10;
@@ -25,6 +26,7 @@ import numpy as np
 
 from analysis.errors import AnalysisError
 from sim import theory
+from sim.column import onset_delay
 from sim.presets import PAPER_MU, PAPER_MU_UNCERTAINTY
 from sim.study.results import ResultsTable
 
@@ -119,6 +121,9 @@ def fig4(table: ResultsTable | str | Path, path: str | Path) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
     _eq21_axes(ax, xi)
+    x = np.geomspace(max(1e-3, 0.8 * np.nanmin(xi)), 1.25 * np.nanmax(xi), 25)
+    ax.plot(x, [theory.helical_initiation_length_dimensionless(PAPER_MU, v) * onset_delay(v, PAPER_MU)
+                for v in x], "C1:", lw=1.5, label="Eq. 21 x finite-column delay")  # fmt: skip
     ax.plot(xi, lh, "s", mfc="none", color="C0", label="simulation")
     _mean_per_x(ax, xi, lh, "C0")
     ax.set_xscale("log")

@@ -53,6 +53,12 @@ def run(args: argparse.Namespace) -> int:
         print_json({"case": case.name, **pred})
         return 0
     print(format_table(case.name, pred))
+    from sim.column import onset_delay
+
+    delay = onset_delay(pred["xi_dr"], pred["mu"], injector=case.numerics.injector)
+    print(f"\n  finite column ({case.numerics.injector} injector, load falling to the tip; "
+          f"sim/column.py):\n  the onset comes {delay:.3f} x later than Eqs. 1, 6 and 7 assume; "
+          f"l_h ~ {delay * pred['l_h']:.4g} m")  # fmt: skip
     return 0
 
 

@@ -19,7 +19,7 @@ COLUMNS = (
     "lambda_m", "xi_r", "xi_dr", "eta", "kappa_n_bar",
     "l_h_m", "P_h_n", "P_h_std_n", "l_l_self_contact_m", "l_l_tip_stop_m",
     "l_h_theory_m", "P_h_theory_n", "l_l_theory_m", "l_l_curved_theory_m",
-    "l_h_ratio", "P_h_ratio", "l_l_ratio",
+    "l_h_column_m", "l_h_ratio", "l_h_column_ratio", "P_h_ratio", "l_l_ratio",
     "l_h_bar", "l_h_bar_eq21", "P_h_bar", "l_l_bar",
     "stop_reason", "max_penetration_over_dr", "n_elements", "dt_s", "wall_time_s",
     "version", "error",

@@ -22,6 +22,7 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
     import json
 
     from sim import __version__
+    from sim.column import onset_delay
     from sim.engine import simulate
     from sim.theory import predict
 
@@ -37,6 +38,7 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
         "kappa_n_bar": th["kappa_n_bar"], "l_h_theory_m": th["l_h"], "P_h_theory_n": th["P_h"],
         "l_l_theory_m": th["l_l"], "l_l_curved_theory_m": th["l_l_curved"],
         "l_h_bar_eq21": th["l_h_bar_eq21"], "version": __version__,
+        "l_h_column_m": th["l_h"] * onset_delay(th["xi_dr"], th["mu"], injector=case.numerics.injector),
     }  # fmt: skip
     t0 = time.perf_counter()
     try:
@@ -58,6 +60,7 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
     )  # fmt: skip
     if ev.l_h_m is not None:
         row["l_h_ratio"] = ev.l_h_m / th["l_h"]
+        row["l_h_column_ratio"] = ev.l_h_m / row["l_h_column_m"]
         row["l_h_bar"] = ev.l_h_m / lam
     if ev.P_h_n is not None:
         row["P_h_ratio"] = ev.P_h_n / th["P_h"]
