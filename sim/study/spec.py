@@ -86,10 +86,16 @@ class StudySpec:
         return out
 
 
+STUDY_SNAPSHOT_RATE_HZ = 1.0
+"""A study keeps events, not shapes: snapshots at 1 Hz unless the spec sets the rate
+(long runs at 59.94 Hz would need gigabytes)."""
+
+
 def resolve(base: Case, params: dict[str, Any], name: str) -> Case:
     """Apply a study row: data-model fields first, then the dimensionless targets."""
     dimless = {k: v for k, v in params.items() if k in DIMENSIONLESS_KEYS}
     fields = {k: v for k, v in params.items() if k not in DIMENSIONLESS_KEYS}
+    fields.setdefault("numerics.snapshot_rate_hz", STUDY_SNAPSHOT_RATE_HZ)
     case = base.with_overrides({**fields, "name": name})
     return apply_dimensionless(case, dimless) if dimless else case
 
