@@ -114,6 +114,14 @@ def _eq21_axes(
     ax.plot(x, [f(mu - dmu, v) for v in x], "k--", lw=0.8)
 
 
+def _column_curve(ax: Any, xi: np.ndarray, mu: float) -> None:
+    """Eq. 21 times the finite-column delay of the onset (sim/column.py), dotted."""
+    x = np.geomspace(max(1e-3, 0.8 * np.nanmin(xi)), 1.25 * np.nanmax(xi), 25)
+    f = theory.helical_initiation_length_dimensionless
+    ax.plot(x, [f(mu, v) * onset_delay(v, mu) for v in x], "C1:", lw=1.5,
+            label="Eq. 21 x finite-column delay")  # fmt: skip
+
+
 def fig4(table: ResultsTable | str | Path, path: str | Path) -> Path:
     """Fig. 4: l_h / lambda against xi_dr, simulations against Eq. 21 and its envelope."""
     rows = _rows(table)
@@ -121,9 +129,7 @@ def fig4(table: ResultsTable | str | Path, path: str | Path) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
     _eq21_axes(ax, xi)
-    x = np.geomspace(max(1e-3, 0.8 * np.nanmin(xi)), 1.25 * np.nanmax(xi), 25)
-    ax.plot(x, [theory.helical_initiation_length_dimensionless(PAPER_MU, v) * onset_delay(v, PAPER_MU)
-                for v in x], "C1:", lw=1.5, label="Eq. 21 x finite-column delay")  # fmt: skip
+    _column_curve(ax, xi, PAPER_MU)
     ax.plot(xi, lh, "s", mfc="none", color="C0", label="simulation")
     _mean_per_x(ax, xi, lh, "C0")
     ax.set_xscale("log")
@@ -213,6 +219,7 @@ def fig8(table: ResultsTable | str | Path, path: str | Path) -> Path:
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
     ax.axvspan(*FIELD_XI_DR, color="0.85", label="field range")
     _eq21_axes(ax, xi, mu=float(np.nanmedian(mu)))
+    _column_curve(ax, xi, float(np.nanmedian(mu)))
     for i, r in enumerate(np.unique(np.round(xr, 4))):
         sel = np.round(xr, 4) == r
         ax.plot(xi[sel], lh[sel], "s", mfc="none", color=f"C{i}", label=f"xi_r = {r:g}")
