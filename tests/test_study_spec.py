@@ -115,3 +115,20 @@ def test_results_table_appends_and_keys(tmp_path):
     rows = table.rows()
     assert rows[0]["l_h_m"] == "0.7" and rows[0]["P_h_n"] == ""
     assert math.isnan(table.column("P_h_n")[0])
+
+
+def test_field_report_scales_dimensionless_results_back():
+    from sim.presets import field_case
+    from sim.study.field import field_report
+
+    field = field_case()
+    p = theory.predict(field)
+    # a desktop result that is exactly the theory, at another lambda
+    row = {"l_h_bar": p["l_h_bar"], "P_h_bar": 2 * math.sqrt(2), "lambda_m": 0.05,
+           "l_l_self_contact_m": "", "l_l_tip_stop_m": 1.5 * p["l_h_bar"] * 0.05,
+           "xi_dr": p["xi_dr"]}  # fmt: skip
+    rep = field_report(row, field)
+    assert rep["l_h_m"] == pytest.approx(p["l_h"])
+    assert rep["l_l_m"] == pytest.approx(p["l_l"]) and rep["l_l_kind"] == "tip stop"
+    assert rep["P_h_n"] == pytest.approx(356.2e3, rel=1e-3)
+    assert rep["sigma_0_pa"] == pytest.approx(p["sigma_0"])

@@ -97,12 +97,13 @@ def format_rows(rows: list[dict[str, str]]) -> str:
     return "\n".join(lines)
 
 
-def format_field(rep: dict[str, float]) -> str:
+def format_field(rep: dict[str, Any]) -> str:
     return "\n".join(
         [
             f"field scale (xi_dr = {rep['xi_dr_field']:.4g}, simulated at {rep['xi_dr_sim']:.4g}):",
             f"  l_h      {rep['l_h_m']:10.1f} m    (Eq. 7: {rep['l_h_theory_m']:.1f} m)",
-            f"  l_l      {rep['l_l_m']:10.1f} m    (Eq. 9: {rep['l_l_theory_m']:.1f} m)",
+            f"  l_l      {rep['l_l_m']:10.1f} m    (Eq. 9: {rep['l_l_theory_m']:.1f} m; "
+            f"{rep['l_l_kind']})",
             f"  P_h      {rep['P_h_n'] / 1e3:10.1f} kN   (Eq. 3: {rep['P_h_theory_n'] / 1e3:.1f} kN)",
             f"  sigma_0  {rep['sigma_0_pa'] / 1e6:10.1f} MPa  (Eq. 23 at Eq. 3's P_h: "
             f"{rep['sigma_0_theory_pa'] / 1e6:.1f} MPa), strain {rep['epsilon_0'] * 100:.3f} %",

@@ -16,8 +16,8 @@ from sim import theory
 from sim.model import Case
 
 
-def field_report(row: dict[str, Any], field: Case) -> dict[str, float]:
-    """Field-unit predictions from one results row (values as floats, NaN if absent)."""
+def field_report(row: dict[str, Any], field: Case) -> dict[str, Any]:
+    """Field-unit predictions from one results row (floats, NaN if absent)."""
 
     def num(key: str) -> float:
         value = row.get(key)
@@ -25,6 +25,10 @@ def field_report(row: dict[str, Any], field: Case) -> dict[str, float]:
 
     th = theory.predict(field)
     lam, EI, w, dr = th["lambda"], th["EI"], th["w"], th["dr"]
+    # lock-up: self-contact (the simulation's definition), else the tip stop (the experiment's)
+    l_l_sim, l_l_kind = num("l_l_self_contact_m"), "self-contact"
+    if math.isnan(l_l_sim):
+        l_l_sim, l_l_kind = num("l_l_tip_stop_m"), "tip stop"
     rod = field.rod
     P_h = num("P_h_bar") * math.sqrt(EI * w / dr)
     sigma = theory.outer_fibre_stress(P_h, rod.area_m2, rod.diameter_m, dr, rod.second_moment_m4)
@@ -33,7 +37,8 @@ def field_report(row: dict[str, Any], field: Case) -> dict[str, float]:
         "xi_dr_sim": num("xi_dr"),
         "l_h_m": num("l_h_bar") * lam,
         "l_h_theory_m": th["l_h"],
-        "l_l_m": num("l_l_bar") * lam,
+        "l_l_m": l_l_sim / num("lambda_m") * lam,
+        "l_l_kind": l_l_kind,
         "l_l_theory_m": th["l_l"],
         "P_h_n": P_h,
         "P_h_theory_n": th["P_h"],
