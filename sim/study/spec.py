@@ -86,9 +86,10 @@ class StudySpec:
         return out
 
 
-STUDY_SNAPSHOT_RATE_HZ = 1.0
-"""A study keeps events, not shapes: snapshots at 1 Hz unless the spec sets the rate
-(long runs at 59.94 Hz would need gigabytes)."""
+STUDY_SNAPSHOT_RATE_HZ = 10.0
+"""A study keeps events, not shapes: snapshots at 10 Hz unless the spec sets the rate
+(long runs at 59.94 Hz would need gigabytes). Not lower: the engine checks its stop
+conditions (2 cm past l_h, lock-up) between snapshots."""
 
 
 def resolve(base: Case, params: dict[str, Any], name: str) -> Case:
