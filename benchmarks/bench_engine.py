@@ -18,6 +18,7 @@ pyelastica==1.0.0, the `bench` extra; skipped with a message when missing).
 from __future__ import annotations
 
 import math
+import statistics
 import time
 
 import numpy as np
@@ -32,6 +33,9 @@ SIZES = (100, 400, 1600)
 ELEMENT_M = 5e-3
 SPEED = 0.1
 STEPS = {100: 4000, 400: 2000, 1600: 600}
+REPEATS = 5
+"""Timed repeats of this engine (PyElastica: 3); medians are printed (the
+machine is shared)."""
 SLOPE_RAD = 0.55
 """The support slopes down along x by more than atan(mu): the rod keeps sliding."""
 GRAVITY = 9.80665 * np.array([math.sin(SLOPE_RAD), 0.0, -math.cos(SLOPE_RAD)])
@@ -51,17 +55,17 @@ def this_engine(n: int, dt: float, steps: int) -> float:
     ip = np.array([K.MODE_FIXED, 1, 0, 0, 0], dtype=np.int64)
     s = Stepper(props, state, p, ip, n_out=10**6)
     s.advance(10)  # compile / warm up
-    best = math.inf
-    for _ in range(3):
+    times = []
+    for _ in range(REPEATS):
         t0 = time.perf_counter()
         status = s.advance(s.it + steps)
-        best = min(best, time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
         if status != K.OK:
             raise RuntimeError(f"this engine stopped with status {status} at step {s.it}")
     sliding = float(s.state.v[0].mean())
     if not sliding > SPEED:
         raise RuntimeError(f"rod not sliding as expected (mean v = {sliding:.3g} m/s)")
-    return best / (steps * n) * 1e9
+    return statistics.median(times) / (steps * n) * 1e9
 
 
 def pyelastica(n: int, dt: float, steps: int) -> float | None:
@@ -107,13 +111,13 @@ def pyelastica(n: int, dt: float, steps: int) -> float | None:
     t = np.float64(0.0)
     for _ in range(10):  # compile / warm up
         t = stepper.step(sim, t, np.float64(dt))
-    best = math.inf
-    for _ in range(2):
+    times = []
+    for _ in range(3):
         t0 = time.perf_counter()
         for _ in range(steps):
             t = stepper.step(sim, t, np.float64(dt))
-        best = min(best, time.perf_counter() - t0)
-    return best / (steps * n) * 1e9
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) / (steps * n) * 1e9
 
 
 def main() -> None:
@@ -138,12 +142,14 @@ def main() -> None:
         print("PyElastica is not installed: pip install pyelastica==1.0.0 (the `bench` extra)")
 
     simulate(DEFAULT.with_overrides({"injection.target_length_m": 0.05}))  # warm the cache
-    r = simulate(DEFAULT)
-    m = r.metadata
+    runs = [simulate(DEFAULT) for _ in range(3)]
+    wall = statistics.median(r.metadata["wall_time_s"] for r in runs)
+    ns = statistics.median(r.metadata["ns_per_element_step"] for r in runs)
+    r = runs[0]
     print(
-        f"\npaper D = 12 mm case to {r.events.stop_reason} at l = {r.injected_length_m[-1]:.3f} m: "
-        f"wall {m['wall_time_s']:.2f} s, {m['steps']} steps, "
-        f"{m['ns_per_element_step']:.1f} ns per active element-step (contact + friction)"
+        f"\npaper D = 12 mm case to {r.events.stop_reason} at l = {r.injected_length_m[-1]:.3f} m "
+        f"(median of 3): wall {wall:.2f} s, {r.metadata['steps']} steps, "
+        f"{ns:.1f} ns per active element-step (contact + friction)"
     )
 
 
