@@ -28,6 +28,23 @@ def test_run_writes_a_recording(tmp_path, capsys):
     assert kinds.count("run_start") == 1 and kinds.count("run_end") == 1
 
 
+def test_virtual_run_locks_up_and_withdraws(tmp_path, capsys):
+    """`lockup rig run --virtual`: any rig configuration on the simulator-driven devices."""
+    path = tmp_path / "v.mcap"
+    args = ["rig", "run", "--virtual", "--speedup", "4", "--yes", "--runs", "2",
+            "--set", "protocol.tare_s=1", "--set", "case.injection.speed_m_s=0.2",
+            "--set", "case.pipe.inner_diameter_m=0.0336",
+            "--set", "camera.width_px=160", "--set", "camera.height_px=48",
+            "--output", str(path)]  # fmt: skip
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "run 1: lockup at" in out and "run 2: lockup at" in out
+    with RecordingReader(path) as r:
+        assert r.metadata["run"]["source"] == "virtual-rig"
+        kinds = [e.kind for e in r.events()]
+    assert kinds.count("lockup") == 2 and kinds.count("withdraw_start") == 2
+
+
 def test_errors_are_one_line():
     cases = [
         (["--set", "case.injection.target_length_m=3"], "the pipe's length and the spool's"),
