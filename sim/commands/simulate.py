@@ -133,7 +133,7 @@ def save(result: SimResult, path: str) -> Path:
     if p.suffix == ".npz":
         return result.save_npz(p)
     if p.suffix == ".mcap":
-        from sim.recording.simulated import write_simulation  # type: ignore[import-not-found]
+        from sim.recording.simulated import write_simulation
 
         write_simulation(result, p)
         return p
