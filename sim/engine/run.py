@@ -41,7 +41,7 @@ from sim.engine.result import Events, SimResult
 from sim.engine.stability import choose_dt, contact_damping_ratio, step_limit
 from sim.engine.state import RodProps, Stepper, default_params, rod_props, straight_state
 from sim.errors import ConfigError, SimulationError
-from sim.model import G_STANDARD, Case
+from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
 Progress = bool | Callable[[float], None]
 StopCallback = Callable[[float, float], bool]
@@ -231,6 +231,9 @@ def simulate(
 
     update, bar = _progress_bar(progress, inj.target_length_m)
     steps_per_snap = 1.0 / (num.snapshot_rate_hz * dt)
+    # events and stop conditions are checked between numba calls: at least at the
+    # frame rate, whatever the snapshot rate (identical chunks at the default rate)
+    steps_per_check = math.ceil(1.0 / (max(num.snapshot_rate_hz, FRAME_RATE_HZ) * dt))
     it_max = int(max_time / dt)
     k_snap = 0
     l_h: float | None = None
@@ -246,7 +249,7 @@ def simulate(
             if stepper.it >= math.ceil(k_snap * steps_per_snap):
                 snapshot(length)
                 k_snap += 1
-            it_end = min(math.ceil(k_snap * steps_per_snap), it_max)
+            it_end = min(math.ceil(k_snap * steps_per_snap), stepper.it + steps_per_check, it_max)
             i_before = int(stepper.ist[K.IS_I0]) if stepper.it > 0 else n - START_ELEMENTS
             steps = it_end - stepper.it
             status = stepper.advance(it_end)
