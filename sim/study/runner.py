@@ -94,7 +94,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         raise ConfigError(f"--workers = {n}: allowed range [1, inf)")
     cluster = LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-        dashboard_address=None, silence_logs=logging.ERROR,
+        dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
     )  # fmt: skip
     client = Client(cluster)
     try:
