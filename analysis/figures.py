@@ -193,8 +193,11 @@ def fig6(table: ResultsTable | str | Path, path: str | Path) -> Path:
 def fig7(table: ResultsTable | str | Path, path: str | Path) -> Path:
     """Fig. 7: l_l / lambda against kappa_n lambda, with Zheng & Sarmad's Eq. 10."""
     rows = _rows(table)
-    kb, ll = _col(rows, "kappa_n_bar"), _col(rows, "l_l_bar")
-    lam, dr, mu = _col(rows, "lambda_m")[0], _col(rows, "dr_m")[0], _col(rows, "mu")[0]
+    kb, lam_col = _col(rows, "kappa_n_bar"), _col(rows, "lambda_m")
+    # lock-up: self-contact (the simulation's definition), else the tip stop (the experiment's)
+    ll = np.where(np.isnan(_col(rows, "l_l_self_contact_m")), _col(rows, "l_l_tip_stop_m"),
+                  _col(rows, "l_l_self_contact_m")) / lam_col  # fmt: skip
+    lam, dr, mu = lam_col[0], _col(rows, "dr_m")[0], _col(rows, "mu")[0]
     # EI / w from lambda and dr (Eq. 2): EI / w = (lambda / 2 pi)^4 / dr
     EI_over_w = (lam / (2 * math.pi)) ** 4 / dr
     k = np.linspace(0, max(1.0, np.nanmax(kb)) * 1.05, 200)
@@ -202,7 +205,7 @@ def fig7(table: ResultsTable | str | Path, path: str | Path) -> Path:
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
     ax.plot(k, eq10, "k--", lw=1, label="Eq. 10 (Zheng & Sarmad)")
-    ax.plot(kb, ll, "s", mfc="none", color="C0", label="simulation (self-contact)")
+    ax.plot(kb, ll, "s", mfc="none", color="C0", label="simulation (self-contact or tip stop)")
     ax.set_xlabel("kappa_n lambda")
     ax.set_ylabel("l_l / lambda")
     ax.set_ylim(bottom=0)
