@@ -52,6 +52,10 @@ START_ELEMENTS = 2
 SPARE_ELEMENTS = 3
 """Elements allocated beyond the target length."""
 
+TOP_PERSIST_CHECKS = 3
+"""Helical initiation counts once a free node stays at the top over this many
+event checks (3 frames at 59.94 Hz), as the video onset asks 3 frames."""
+
 TIP_STOP_GRACE_M = 0.05
 """With stop_at_lockup, a run whose tip stopped goes on this far looking for
 self-contact before it ends as lock-up anyway."""
@@ -241,6 +245,8 @@ def simulate(
     l_self: float | None = None
     contact_info: tuple[float, int, int] | None = None
     l_tip: float | None = None
+    top_checks = 0
+    z_top = float(p[K.P_Z_TOP])
     reason = "max_time"
     element_steps = 0
     try:
@@ -260,10 +266,19 @@ def simulate(
             if status == K.OUTPUT_FULL:
                 reason = "max_time"
                 break
-            if t_h is None and stepper.ist[K.IS_IT_TOP] >= 0:
-                t_h = int(stepper.ist[K.IS_IT_TOP]) * dt
-                l_h = l_start + v * t_h
             i0 = int(stepper.ist[K.IS_I0])
+            if t_h is None and stepper.ist[K.IS_IT_TOP] >= 0:
+                # a candidate: confirmed once a free node is still at the top at
+                # TOP_PERSIST_CHECKS checks in a row (a hop across a small gap is not
+                # a helix); otherwise the kernel looks again
+                if np.any(state.x[2, i0 + 2 :] > z_top):
+                    top_checks += 1
+                else:
+                    top_checks = 0
+                    stepper.ist[K.IS_IT_TOP] = -1
+                if top_checks >= TOP_PERSIST_CHECKS:
+                    t_h = int(stepper.ist[K.IS_IT_TOP]) * dt
+                    l_h = l_start + v * t_h
             if l_h is not None and l_self is None:
                 touching, dist, a, b = self_contact(state.x, i0, rod.diameter_m, dr, el)
                 if touching:
