@@ -1,7 +1,9 @@
 """`simulate(case)`: the injection of a rod into the pipe, orchestrated in Python.
 
-The kernel runs all the steps between two snapshots (59.94 Hz by default) in
-one numba call; between calls Python stores the snapshot, looks for lock-up
+The kernel runs all the steps between two snapshots (59.94 Hz by default, and
+at most a frame period) in one numba call; between calls Python stores the
+snapshot, confirms helical initiation (the kernel's first step with a free node
+above `numerics.top_height_fraction` dr, held over 3 checks), looks for lock-up
 by self-contact, reports progress, asks the stop callback and turns a blow-up
 into a `SimulationError` that says when, where and what to change.
 
