@@ -115,7 +115,9 @@ def _add_demo(subparsers: Any) -> None:
     )
     p.add_argument("--pipe-diameter", type=float, default=12.0e-3, metavar="M",
                    help="pipe inner diameter, m (default 0.012)")  # fmt: skip
-    p.add_argument("--runs", type=int, default=1, help="injections (default 1)")
+    p.add_argument(
+        "--runs", type=int, default=1, help="injections (default 1; the first is reviewed)"
+    )
     p.add_argument("--speedup", type=float, default=2.0,
                    help="virtual rig clock speed-up (default 2)")  # fmt: skip
     p.add_argument("--output-dir", default="recordings", help="where the recording goes")
