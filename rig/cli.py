@@ -139,16 +139,10 @@ def demo(args: argparse.Namespace) -> int:
 
 
 def _config(args: argparse.Namespace) -> RigConfig:
-    from sim.commands import _parse_value
-    from sim.errors import ConfigError
+    from sim.commands import parse_set_options
 
     config = RigConfig.load(args.config) if args.config else RigConfig()
-    overrides: dict[str, Any] = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE")
-        overrides[key.strip()] = _parse_value(value.strip())
+    overrides = parse_set_options(args.set)
     if getattr(args, "runs", None) is not None:
         overrides["protocol.runs"] = args.runs
     return config.with_overrides(overrides) if overrides else config

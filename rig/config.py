@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sim.errors import ConfigError
-from sim.model import FRAME_RATE_HZ, RIG_MAX_SPEED_M_S, Case, _Section, choice, num
+from sim.model import FRAME_RATE_HZ, RIG_MAX_SPEED_M_S, Case, Section, choice, num
 from sim.presets import DEFAULT
 
 
@@ -43,7 +43,7 @@ def text(default: str, doc: str) -> Any:
 
 
 @dataclass(frozen=True)
-class InjectorConfig(_Section):
+class InjectorConfig(Section):
     """The GRBL 1.1 controller that drives the slave and the master injector."""
 
     SECTION: ClassVar[str] = "injector"
@@ -133,7 +133,7 @@ class LoadCellCalibration:
 
 
 @dataclass(frozen=True)
-class LoadCellConfig(_Section):
+class LoadCellConfig(Section):
     """The load cell behind the air bearing and the DAQ that streams it."""
 
     SECTION: ClassVar[str] = "loadcell"
@@ -172,7 +172,7 @@ class LoadCellConfig(_Section):
 
 
 @dataclass(frozen=True)
-class CameraConfig(_Section):
+class CameraConfig(Section):
     """The camera filming the 30 cm of pipe next to the injector."""
 
     SECTION: ClassVar[str] = "camera"
@@ -189,7 +189,7 @@ class CameraConfig(_Section):
 
 
 @dataclass(frozen=True)
-class ProtocolConfig(_Section):
+class ProtocolConfig(Section):
     """The test sequence of the paper's section 3.3."""
 
     SECTION: ClassVar[str] = "protocol"
@@ -220,7 +220,7 @@ class RigConfig:
     case: Case = DEFAULT
     source: str = field(default="<defaults>", compare=False)
 
-    SECTIONS: ClassVar[dict[str, type[_Section]]] = {
+    SECTIONS: ClassVar[dict[str, type[Section]]] = {
         "injector": InjectorConfig,
         "loadcell": LoadCellConfig,
         "camera": CameraConfig,

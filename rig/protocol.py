@@ -162,19 +162,13 @@ class ProtocolRun:
     # -- the recording -------------------------------------------------------------------
     def _metadata(self) -> tuple[dict[str, dict[str, str]], dict[str, bytes]]:
         from sim.recording import channels
+        from sim.recording.metadata import case_record
 
         case = self.config.case
-        flat = {
-            f"{s}.{k}": str(v)
-            for s, sec in case.to_dict().items()
-            if isinstance(sec, dict)
-            for k, v in sec.items()
-        }
-        flat |= {"name": case.name, "toml": case.to_toml()}
         cal = self.devices.loadcell.calibration
         described = self.devices.describe()
         meta = {
-            channels.METADATA_CASE: flat,
+            channels.METADATA_CASE: case_record(case),
             channels.METADATA_RUN: {
                 "source": self.devices.source,
                 "rig": self.config.name,

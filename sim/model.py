@@ -108,7 +108,7 @@ def _validate(obj: Any) -> None:
             raise ConfigError(f"{name} = {value!r}: allowed range {_fmt_range(m)}")
 
 
-class _Section:
+class Section:
     """Mixin: validation on construction and dict round trip for one TOML table."""
 
     SECTION: ClassVar[str]
@@ -135,7 +135,7 @@ class _Section:
 
 
 @dataclass(frozen=True)
-class Rod(_Section):
+class Rod(Section):
     """The injected rod: a solid cylinder, or a tube when `inner_diameter_m` > 0.
 
     Defaults are the paper's VPS rod (section 3.2).
@@ -239,7 +239,7 @@ class Rod(_Section):
 
 
 @dataclass(frozen=True)
-class Pipe(_Section):
+class Pipe(Section):
     """The constraining pipe. Defaults: the paper's D = 12.0 mm glass pipe."""
 
     SECTION: ClassVar[str] = "pipe"
@@ -259,7 +259,7 @@ class Pipe(_Section):
 
 
 @dataclass(frozen=True)
-class Friction(_Section):
+class Friction(Section):
     """Coulomb friction between rod surface and pipe wall (paper Eq. 18).
 
     `static` defaults to `dynamic`; the lateral coefficients default to the axial
@@ -325,7 +325,7 @@ class Friction(_Section):
 
 
 @dataclass(frozen=True)
-class Injection(_Section):
+class Injection(Section):
     """The injector's command: a constant speed until a target length."""
 
     SECTION: ClassVar[str] = "injection"
@@ -335,7 +335,7 @@ class Injection(_Section):
 
 
 @dataclass(frozen=True)
-class Numerics(_Section):
+class Numerics(Section):
     """Settings of the simulator (discretisation, contact, imperfection, output)."""
 
     SECTION: ClassVar[str] = "numerics"
@@ -400,7 +400,7 @@ class Numerics(_Section):
             raise ConfigError(f"numerics.stop_at_lockup = {self.stop_at_lockup!r}: must be a bool")
 
 
-SECTIONS: dict[str, type[_Section]] = {
+SECTIONS: dict[str, type[Section]] = {
     c.SECTION: c for c in (Rod, Pipe, Friction, Injection, Numerics)
 }
 

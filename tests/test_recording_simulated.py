@@ -2,13 +2,12 @@
 and events preserved; the committed sample opens and has every channel."""
 
 import math
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pytest
 
 from sim.camera import CameraModel
+from sim.engine import Events, SimResult
 from sim.model import FRAME_RATE_HZ, Case
 from sim.presets import DEFAULT, field_case
 from sim.recording import RecordingReader, channels
@@ -21,36 +20,12 @@ from sim.recording.simulated import (
     write_simulation,
 )
 
-
-@dataclass(frozen=True)
-class Events:
-    l_h_m: float | None = 0.03
-    t_h_s: float | None = 0.25
-    P_h_n: float | None = 0.033
-    P_h_std_n: float | None = 0.001
-    l_l_self_contact_m: float | None = 0.045
-    l_l_tip_stop_m: float | None = 0.04
-    stop_reason: str = "lockup"
+# the events of a known synthetic run (the engine's own Events, other values)
+EVENTS = Events(l_h_m=0.03, t_h_s=0.25, P_h_n=0.033, P_h_std_n=0.001,
+                l_l_self_contact_m=0.045, l_l_tip_stop_m=0.04, stop_reason="lockup")  # fmt: skip
 
 
-@dataclass(frozen=True)
-class Result:
-    """The fields of sim.engine.SimResult, filled with a known synthetic run."""
-
-    case: Case
-    t_s: np.ndarray
-    injected_length_m: np.ndarray
-    force_n: np.ndarray
-    tip_x_m: np.ndarray
-    snapshot_t_s: np.ndarray
-    snapshot_length_m: np.ndarray
-    centreline_m: np.ndarray
-    contact: np.ndarray
-    events: Any
-    metadata: dict
-
-
-def synthetic(duration_s=0.5, k=40, case=DEFAULT, events=Events()):
+def synthetic(duration_s=0.5, k=40, case=DEFAULT, events=EVENTS):
     v = case.injection.speed_m_s
     t = np.arange(1, int(duration_s * 1000) + 1) / 1000.0
     length = v * t
@@ -61,7 +36,7 @@ def synthetic(duration_s=0.5, k=40, case=DEFAULT, events=Events()):
     dr = case.dr_m
     cl = np.stack([x, 0.5 * dr * np.sin(60 * x), -dr * np.cos(30 * x)], axis=1)
     contact = np.hypot(cl[:, 1], cl[:, 2]) >= 0.99 * dr
-    return Result(
+    return SimResult(
         case,
         t,
         length,

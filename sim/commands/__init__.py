@@ -47,7 +47,6 @@ def add_case_arguments(parser: argparse.ArgumentParser) -> None:
 
 def case_from_args(args: argparse.Namespace) -> Case:
     """Build the case the options describe (the paper's Fig. 3 case by default)."""
-    from sim.errors import ConfigError
     from sim.presets import DEFAULT, preset
 
     if args.config:
@@ -66,12 +65,21 @@ def case_from_args(args: argparse.Namespace) -> Case:
     for attr, key in named.items():
         if getattr(args, attr) is not None:
             overrides[key] = getattr(args, attr)
-    for item in args.set:
+    overrides.update(parse_set_options(args.set))
+    return case.with_overrides(overrides) if overrides else case
+
+
+def parse_set_options(items: list[str]) -> dict[str, Any]:
+    """`--set SECTION.FIELD=VALUE` options as {"section.field": value}."""
+    from sim.errors import ConfigError
+
+    out: dict[str, Any] = {}
+    for item in items:
         key, sep, value = item.partition("=")
         if not sep:
             raise ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE")
-        overrides[key.strip()] = _parse_value(value.strip())
-    return case.with_overrides(overrides) if overrides else case
+        out[key.strip()] = _parse_value(value.strip())
+    return out
 
 
 def print_json(data: Any) -> None:
