@@ -136,8 +136,8 @@ def lockup_from_force(
 
     The rise is taken from the mean of the window's first quarter to the minimum
     of its last quarter, so a spike (the snap to the top at helical initiation, a
-    new helical pitch) does not count; the rig's lock-up stop uses the same rule
-    (`rig.safety.LockupDetector`). By Eq. 8 the slope on a helix is
+    new helical pitch) does not count (the rig's live stop, `rig.safety.LockupDetector`,
+    uses the window's end points to stop at once). By Eq. 8 the slope on a helix is
     mu dr P^2 / (4 EI): twice mu w at P_h, 40 mu w at about 4.5 P_h, infinite at
     lock-up (Eq. 9). None if the force never runs away.
     """

@@ -61,13 +61,7 @@ class ForceLimit:
 
 
 class LockupDetector:
-    """Lock-up: the force rising faster than `slope_n_per_m` over the last `window_m`
-    of injection, and staying up, with P > `min_force_n`.
-
-    "Staying up" makes a spike harmless (the snap of the rod to the top of the pipe,
-    or a new helical pitch, kicks P up for a few millimetres): the rise is taken
-    from the mean of the window's first quarter to the minimum of its last quarter.
-    """
+    """Lock-up: dP/dl above `slope_n_per_m` over the last `window_m`, with P > `min_force_n`."""
 
     def __init__(self, slope_n_per_m: float, window_m: float, min_force_n: float) -> None:
         self.slope_n_per_m = slope_n_per_m
@@ -92,14 +86,11 @@ class LockupDetector:
         pts.append((injected_length_m, force_n))
         while len(pts) > 2 and pts[1][0] <= injected_length_m - self.window_m:
             pts.popleft()
-        l0 = pts[0][0]
+        l0, f0 = pts[0]
         span = injected_length_m - l0
         if span < self.window_m or force_n < self.min_force_n:
             return False
-        quarter = span / 4
-        head = [f for x, f in pts if x <= l0 + quarter]
-        tail = min(f for x, f in pts if x >= injected_length_m - quarter)
-        slope = (tail - sum(head) / len(head)) / (span - quarter)
+        slope = (force_n - f0) / span
         if slope > self.slope_n_per_m:
             self.detected_at_m = injected_length_m
             self.slope_at_detection = slope

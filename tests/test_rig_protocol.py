@@ -54,7 +54,8 @@ def emulated():
 
 
 def test_whole_protocol_records_every_channel(emulated, tmp_path):
-    config, emu = emulated({"protocol.runs": 2, "case.injection.target_length_m": 1.2})
+    # at 4x: a lag of the host's polling grows with the speed-up, in injected length too
+    config, emu = emulated({"protocol.runs": 2, "case.injection.target_length_m": 1.2}, speedup=4.0)
     op = ScriptedOperator()
     op.add_note("chalk looks uneven near the injector")
     proto = ProtocolRun(config, emu.devices, op, tmp_path / "test.mcap")
