@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed-stamp
 
-.PHONY: demo test lint bench proto clean
+.PHONY: demo test lint bench proto clean sysdeps
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,8 +22,13 @@ lint: $(STAMP)
 	$(BIN)/mypy sim rig analysis
 	$(BIN)/lint-imports
 
+# Debian packages some tests need (genuine GRBL behind socat, the DAQ firmware in simavr,
+# the rerun viewer under Xvfb); without root they are reported missing and those tests skip.
+sysdeps:
+	tools/install-system-deps.sh
+
 # pytest exits 5 when it collects no test; that is reported, not hidden as success.
-test: lint
+test: sysdeps lint
 	$(BIN)/pytest $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
 
