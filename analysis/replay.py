@@ -23,19 +23,23 @@ The `Rerun` helper here (columns on both timelines) is shared with
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from analysis.errors import AnalysisError
 from sim.recording import RecordingReader
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 TIME = "time"
 """Duration timeline, seconds."""
@@ -86,11 +90,17 @@ class Rerun:
     def __init__(self, path: str | os.PathLike[str], app: str, blueprint: Any = None) -> None:
         import rerun as rr
 
+        from sim.recording.files import claim, part_path
+
         self.rr = rr
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # Written as PATH.part (created exclusively, never over a file), published
+        # as PATH by close(); an error before that removes it (`discards_unfinished`).
+        self.path, fh = claim(path, "refuse")
+        fh.close()
+        self.part = part_path(self.path)
+        _UNFINISHED.append(self)
         self.stream = rr.RecordingStream(app, recording_id=f"{app}:{self.path.stem}")
-        self.stream.save(self.path, default_blueprint=blueprint)
+        self.stream.save(self.part, default_blueprint=blueprint)
 
     def _indexes(self, time_s: Any, length_m: Any) -> list[Any]:
         t = np.asarray(time_s, dtype=np.float64)
@@ -241,9 +251,60 @@ class Rerun:
         )
 
     def close(self) -> Path:
+        """Finish the .rrd and publish it under its final name."""
+        from sim.recording.files import publish
+
         self.stream.flush()
         self.stream.disconnect()
+        if self in _UNFINISHED:
+            _UNFINISHED.remove(self)
+        publish(self.part, self.path)
         return self.path
+
+    def discard(self) -> None:
+        """Drop an unfinished .rrd (the work failed or was interrupted)."""
+        from sim.recording.files import discard
+
+        with contextlib.suppress(Exception):
+            self.stream.disconnect()
+        if self in _UNFINISHED:
+            _UNFINISHED.remove(self)
+        discard(self.part)
+
+
+_UNFINISHED: list[Rerun] = []
+"""Rerun outputs opened and not yet closed (removed if their command fails)."""
+
+
+def discards_unfinished(fn: F) -> F:
+    """Decorate a function that writes an .rrd: if it fails (or is interrupted),
+    the .rrd it was writing is removed, so no partial output is left behind."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        n = len(_UNFINISHED)
+        try:
+            return fn(*args, **kwargs)
+        except BaseException:
+            for log in _UNFINISHED[n:]:
+                log.discard()
+            raise
+
+    return wrapper  # type: ignore[return-value]
+
+
+def rrd_output(
+    rrd_path: str | os.PathLike[str] | None, default: Path, inputs: Sequence[Any]
+) -> Path:
+    """The .rrd to write, checked before any work: a given path must be a new .rrd
+    (not an input, not a directory, in a writable folder); the default name is
+    numbered (NAME-1.rrd, ...) when taken."""
+    from sim.recording.files import check_output, free_name
+
+    paths = [p for p in inputs if isinstance(p, str | os.PathLike)]
+    if rrd_path is not None:
+        return check_output(rrd_path, (".rrd",), inputs=paths)
+    return check_output(free_name(default), (".rrd",), inputs=paths)
 
 
 def rod_points(centreline_m: np.ndarray) -> np.ndarray:
@@ -297,6 +358,7 @@ def replay_blueprint() -> Any:
     )
 
 
+@discards_unfinished
 def replay(
     recording: str | os.PathLike[str],
     rrd_path: str | os.PathLike[str] | None = None,
@@ -306,7 +368,7 @@ def replay(
 ) -> Path:
     """Write every channel of `recording` to an .rrd (default: beside it, .rrd suffix)."""
     src = Path(recording)
-    out = Path(rrd_path) if rrd_path is not None else src.with_suffix(".rrd")
+    out = rrd_output(rrd_path, src.with_suffix(".rrd"), [src])
     with RecordingReader(src) as reader:
         log = Rerun(out, "lockup-replay", replay_blueprint())
         t0 = reader.start_ns

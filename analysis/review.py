@@ -45,8 +45,10 @@ from analysis.replay import (
     SIMULATION_RGBA,
     THEORY_RGBA,
     Rerun,
+    discards_unfinished,
     open_viewer,
     rod_points,
+    rrd_output,
 )
 from sim import theory
 from sim.model import Case
@@ -271,6 +273,7 @@ def write_review(
     ).path  # fmt: skip
 
 
+@discards_unfinished
 def build_review(
     recording: str | os.PathLike[str],
     rrd_path: str | os.PathLike[str] | None = None,
@@ -286,7 +289,7 @@ def build_review(
     if sim is not None and simulate:
         raise AnalysisError("give either a simulation (--sim) or --simulate, not both")
     src = Path(recording)
-    out = Path(rrd_path) if rrd_path is not None else src.with_name(src.stem + "-review.rrd")
+    out = rrd_output(rrd_path, src.with_name(src.stem + "-review.rrd"), [src, sim])
     a = pl.analyse(src, case=case, run=run, keep_profiles=True)
     span = a.run
     t0 = span.inject_ns

@@ -59,8 +59,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LockupError as exc:
         print(f"lockup {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"lockup {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        print(
+            f"lockup {args.command}: interrupted{': ' + detail if detail else ''}", file=sys.stderr
+        )
         return 130
     except BrokenPipeError:  # the reader went away (`lockup inspect ... | head`)
         import os

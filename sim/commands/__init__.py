@@ -84,3 +84,48 @@ def parse_set_options(items: list[str]) -> dict[str, Any]:
 
 def print_json(data: Any) -> None:
     print(json.dumps(data, indent=2, sort_keys=True, default=float))
+
+
+class Interrupts:
+    """Ctrl-C and SIGTERM during a long command (a context manager).
+
+    While `soft` is true the first signal only sets `signal` (its name): the work
+    polls `requested` and stops cleanly at its next check (the engine's stop
+    callback). Otherwise, or at a second signal, it raises KeyboardInterrupt
+    where the program is, so that `with` blocks (the recording writer) end the
+    output as interrupted. The previous handlers come back on exit.
+    """
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+        self.soft = False
+        self._old: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signal is not None
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        import signal
+
+        first = self.signal is None
+        if first:
+            self.signal = signal.Signals(signum).name
+        if not (self.soft and first):
+            raise KeyboardInterrupt(self.signal)
+
+    def __enter__(self) -> Interrupts:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}

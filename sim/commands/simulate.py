@@ -6,10 +6,11 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sim.commands import add_case_arguments, case_from_args, print_json
+from sim.commands import Interrupts, add_case_arguments, case_from_args, print_json
 
 if TYPE_CHECKING:
     from sim.engine import SimResult
+    from sim.model import Case
 
 
 def add_parser(subparsers: Any) -> None:
@@ -125,37 +126,119 @@ def _phases(s: dict[str, Any]) -> str:
     return " -> ".join(parts)
 
 
-def save(result: SimResult, path: str) -> Path:
-    """Write the run to .mcap (the recording format) or .npz (numpy)."""
+OUTPUT_SUFFIXES = (".mcap", ".npz")
+
+
+def check_output_option(args: argparse.Namespace) -> Path | None:
+    """Step 1: refuse a bad `-o` before any work (an input, a directory, an existing
+    file, a missing or unwritable folder, a suffix other than .mcap or .npz)."""
+    if not args.output:
+        return None
+    from sim.recording.files import check_output
+
+    return check_output(args.output, OUTPUT_SUFFIXES, inputs=[args.config])
+
+
+def run_engine(case: Case, args: argparse.Namespace, interrupts: Interrupts) -> SimResult:
+    """Step 2: the simulation; a first Ctrl-C or SIGTERM ends it at the next check."""
+    from sim.engine import simulate
+
+    interrupts.soft = True
+    try:
+        result = simulate(
+            case,
+            progress=not (args.no_progress or args.json),
+            stop=lambda _t, _l: interrupts.requested,
+            stop_after_helical_m=0.02 if args.until_helical else None,
+        )
+    finally:
+        interrupts.soft = False
+    if interrupts.requested:
+        result = mark_interrupted(result, interrupts.signal or "interrupt")
+    return result
+
+
+def mark_interrupted(result: SimResult, signal_name: str) -> SimResult:
+    """The result of a run stopped by a signal: stop reason "interrupted", and a
+    metadata entry that says where."""
+    import dataclasses
+
+    length = float(result.injected_length_m[-1]) if result.injected_length_m.size else 0.0
+    t = float(result.t_s[-1]) if result.t_s.size else 0.0
+    meta = dict(result.metadata)
+    meta["interrupted"] = (
+        f"{signal_name} at t = {t:.4g} s, injected length {length:.4g} m: the run is incomplete"
+    )
+    events = dataclasses.replace(result.events, stop_reason="interrupted")
+    return dataclasses.replace(result, events=events, metadata=meta)
+
+
+def save(result: SimResult, path: str | Path, *, interrupted: str | None = None) -> Path:
+    """Step 3: write the run to .mcap (the recording format) or .npz (numpy), under
+    NAME.part, published as NAME when complete. An interrupted run stays NAME.part
+    and says so (its metadata "interrupted")."""
     from sim.errors import ConfigError
+    from sim.recording.files import atomic_output, claim, part_path
 
     p = Path(path)
     if p.suffix == ".npz":
-        return result.save_npz(p)
+        if interrupted is not None:
+            final, fh = claim(p, "refuse")
+            with fh:
+                result.save_npz(fh)
+            return part_path(final)
+        with atomic_output(p) as (final, fh):
+            result.save_npz(fh)
+        return final
     if p.suffix == ".mcap":
         from sim.recording.simulated import write_simulation
 
-        write_simulation(result, p)
-        return p
+        return write_simulation(result, p, interrupted=interrupted)
     raise ConfigError(f"-o {path}: unknown file type {p.suffix!r} (allowed: .mcap, .npz)")
 
 
-def run(args: argparse.Namespace) -> int:
-    from sim.engine import simulate
-
-    case = case_from_args(args)
-    result = simulate(
-        case,
-        progress=not (args.no_progress or args.json),
-        stop_after_helical_m=0.02 if args.until_helical else None,
-    )
-    s = summary(result)
-    if args.output:
-        s["output"] = str(save(result, args.output))
+def report(s: dict[str, Any], args: argparse.Namespace) -> None:
+    """Step 4: the summary, as a table or JSON."""
     if args.json:
         print_json(s)
-    else:
-        print(format_summary(s))
-        if args.output:
-            print(f"saved {s['output']}")
+        return
+    print(format_summary(s))
+    if s.get("output"):
+        print(f"saved {s['output']}")
+
+
+def run(args: argparse.Namespace) -> int:
+    case = case_from_args(args)
+    output = check_output_option(args)
+    with Interrupts() as interrupts:
+        try:
+            result = run_engine(case, args, interrupts)
+            s = summary(result)
+            if output is not None:
+                s["output"] = str(save(result, output, interrupted=interrupts.signal))
+        except KeyboardInterrupt:
+            raise KeyboardInterrupt(_interrupted_text(interrupts.signal, output, None)) from None
+    if interrupts.requested:
+        raise KeyboardInterrupt(_interrupted_text(interrupts.signal, output, s))
+    report(s, args)
     return 0
+
+
+def _interrupted_text(
+    signal_name: str | None, output: Path | None, s: dict[str, Any] | None
+) -> str:
+    from sim.recording.files import part_path
+
+    where = "" if s is None else f" at l = {s['injected_length']:.3f} m"
+    text = f"{signal_name or 'interrupt'}{where}"
+    if output is None:
+        return text + "; nothing saved (no -o)"
+    part = part_path(output)
+    if output.suffix == ".mcap" and part.exists():
+        return (
+            f"{text}; the incomplete run is in {part} (it says it was interrupted; "
+            f"`lockup recover {part}` gives it a final name)"
+        )
+    if part.exists():
+        return f"{text}; the incomplete run is in {part} (metadata 'interrupted')"
+    return f"{text}; nothing saved ({output} was not written)"

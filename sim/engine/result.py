@@ -5,13 +5,20 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from sim.model import Case
 
-STOP_REASONS = ("lockup", "target_length", "callback", "max_time", "helical_initiation")
+STOP_REASONS = (
+    "lockup",
+    "target_length",
+    "callback",
+    "max_time",
+    "helical_initiation",
+    "interrupted",
+)
 
 
 @dataclass(frozen=True)
@@ -60,11 +67,12 @@ class SimResult:
     metadata: dict[str, Any]
     director_d1: np.ndarray | None = None
 
-    def save_npz(self, path: str | Path) -> Path:
+    def save_npz(self, path: str | Path | BinaryIO) -> Path | BinaryIO:
         """Save the arrays with numpy (`np.load`): keys t_s, injected_length_m,
         force_n, tip_x_m, snapshot_t_s, snapshot_length_m, centreline_m, contact,
-        director_d1 (if any), and JSON strings events_json, metadata_json, case_toml."""
-        p = Path(path)
+        director_d1 (if any), and JSON strings events_json, metadata_json, case_toml.
+
+        `path` may be an open binary file (`sim.recording.files.atomic_output`)."""
         arrays: dict[str, Any] = {
             "t_s": self.t_s,
             "injected_length_m": self.injected_length_m,
@@ -80,6 +88,10 @@ class SimResult:
         }
         if self.director_d1 is not None:
             arrays["director_d1"] = self.director_d1
-        with p.open("wb") as fh:
+        if not isinstance(path, str | Path):
+            np.savez_compressed(path, **arrays)
+            return path
+        p = Path(path)
+        with p.open("xb") as fh:  # never over an existing file
             np.savez_compressed(fh, **arrays)
         return p

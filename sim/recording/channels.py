@@ -154,6 +154,9 @@ METADATA_CASE = "case"
 METADATA_RUN = "run"
 METADATA_CALIBRATION = "calibration"
 METADATA_CAMERA = "camera"
+METADATA_INTERRUPTED = "interrupted"
+"""Written when a recording did not finish (Ctrl-C, SIGTERM, a failed run): it
+stays NAME.part; keys reason, complete ("false"), wall_time_ns, note."""
 ATTACHMENT_CASE = "case.toml"
 RUN_SOURCES: tuple[str, ...] = ("simulation", "rig", "virtual-rig")
 

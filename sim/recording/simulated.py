@@ -105,8 +105,14 @@ def write_simulation(
     jpeg_quality: int = JPEG_QUALITY,
     overwrite: Overwrite = "refuse",
     progress: bool = False,
+    interrupted: str | None = None,
 ) -> Path:
     """Write `result` as a recording at `path`; return the path written.
+
+    interrupted: the run was cut short (why): the recording is left as
+    PATH.part with an "interrupted" metadata record, never published as PATH
+    (the returned path is the .part). An exception (Ctrl-C) while writing does
+    the same (`RecordingWriter.__exit__`).
 
     camera: a `sim.camera.CameraModel` (default: `CameraModel.for_case(case)`);
     seed: of the frames' read noise.
@@ -211,4 +217,6 @@ def write_simulation(
                 w.frame(int(t_snap[i]), render(i), i)
             if w.backlog_bytes > _BACKLOG_LIMIT_BYTES:
                 w.flush()
+        if interrupted is not None:
+            return w.abort(interrupted)
     return w.path

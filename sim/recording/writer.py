@@ -14,6 +14,7 @@ flushes (and fsyncs) the file, so a crash loses at most that much. The file is
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import queue
@@ -102,7 +103,9 @@ class RecordingWriter:
         self.message_counts: dict[str, int] = {c.key: 0 for c in ch.CHANNELS}
         self.samples_written = 0
 
-        self._mcap = McapWriter(self._file, compression=comp[compression])
+        self._mcap = McapWriter(
+            self._file, compression=comp[compression], enable_crcs=True, enable_data_crcs=True
+        )
         self._mcap.start(profile=ch.PROFILE, library=_software_version())
         self._channel_ids: dict[str, int] = {}
         self._groups: dict[str, list[tuple[int, int, bytes, int, int]]] = {}
@@ -222,13 +225,34 @@ class RecordingWriter:
 
     def close(self) -> Path:
         """Write everything queued, the summary and footer; rename PATH.part to PATH."""
+        self._finish(None)
+        return self.path
+
+    def abort(self, reason: str) -> Path:
+        """End a recording that did not finish (interrupted, or the run failed): write
+        everything queued, an "interrupted" metadata record saying why, the summary
+        and footer, and leave it as PATH.part (never published under PATH). The file
+        is readable; `lockup recover PATH.part` gives it its final name."""
+        self._finish(reason)
+        return self.part_path
+
+    def _finish(self, interrupted: str | None) -> None:
         with self._lock:
             if self._closed:
-                return self.path
+                return
             self._closed = True
         if self.frames_dropped:
             dropped = {"frames_dropped": str(self.frames_dropped)}
             self._queue.put(("metadata", ("writer", dropped), 0))
+        if interrupted is not None:
+            record = {
+                "reason": interrupted,
+                "complete": "false",
+                "wall_time_ns": str(time.time_ns()),
+                "note": "the recording ends where it was interrupted; any run metadata "
+                "describes what was planned or computed, not what was written",
+            }
+            self._queue.put(("metadata", (ch.METADATA_INTERRUPTED, record), 0))
         self._queue.put(("close", None, 0))
         self._thread.join()
         if self._error is not None:
@@ -240,14 +264,20 @@ class RecordingWriter:
         self._mcap.finish()
         self._sync()
         self._file.close()
-        publish(self.part_path, self.path)
-        return self.path
+        if interrupted is None:
+            publish(self.part_path, self.path)
 
     def __enter__(self) -> RecordingWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, exc: object, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        what = "interrupted" if issubclass(exc_type, KeyboardInterrupt) else "failed"
+        detail = str(exc).splitlines()[0] if str(exc) else exc_type.__name__
+        with contextlib.suppress(Exception):  # the original error is what the caller sees
+            self.abort(f"{what}: {detail}")
 
     # -- internals ----------------------------------------------------------------
     def _check(self) -> None:
