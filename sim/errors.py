@@ -8,6 +8,7 @@ own base from it (`rig.errors.RigError`, `analysis.errors.AnalysisError`).
     +-- ConfigError        bad parameter or config file (also a ValueError)
     +-- SimulationError    the engine could not continue (blow-up, bad step)
     +-- RecordingError     unreadable, truncated or foreign recording
+    +-- OutputError        a refused output path (a ConfigError and a RecordingError)
 """
 
 from __future__ import annotations
@@ -27,3 +28,8 @@ class SimulationError(LockupError):
 
 class RecordingError(LockupError):
     """A recording cannot be read or written."""
+
+
+class OutputError(ConfigError, RecordingError):
+    """An output path is refused before any work: it exists, is an input, is a
+    directory, has the wrong suffix, or its folder is missing or not writable."""

@@ -25,7 +25,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import BinaryIO, Literal
 
-from sim.errors import ConfigError, RecordingError
+from sim.errors import OutputError, RecordingError
 
 PART_SUFFIX = ".part"
 
@@ -68,7 +68,7 @@ def check_output(
     option: str = "-o",
     temp_suffix: str = PART_SUFFIX,
 ) -> Path:
-    """The output path, checked before any work starts (ConfigError, one line).
+    """The output path, checked before any work starts (OutputError, one line).
 
     Refused: a suffix not in `suffixes`, one of the `inputs`, a directory, an
     existing file or its temporary `NAME.part`, a folder that does not exist
@@ -78,29 +78,29 @@ def check_output(
     allowed = tuple(suffixes)
     shown = f"{option} {p}"
     if str(path) == "" or p.name in ("", ".", ".."):
-        raise ConfigError(f"{shown}: not a file name")
+        raise OutputError(f"{shown}: not a file name")
     for src in inputs:
         if src is not None and _same_file(p, Path(src)):
-            raise ConfigError(f"{shown}: is the input file; refusing to write over it")
+            raise OutputError(f"{shown}: is the input file; refusing to write over it")
     if p.is_dir():
-        raise ConfigError(f"{shown}: is a directory; give a file name ending in {allowed[0]}")
+        raise OutputError(f"{shown}: is a directory; give a file name ending in {allowed[0]}")
     if allowed and not p.name.endswith(allowed):
-        raise ConfigError(
+        raise OutputError(
             f"{shown}: wrong file type {p.suffix or '(none)'!r} (allowed: {', '.join(allowed)})"
         )
     if p.exists() or p.is_symlink():
-        raise ConfigError(f"{shown}: exists; refusing to overwrite it (choose another name)")
+        raise OutputError(f"{shown}: exists; refusing to overwrite it (choose another name)")
     part = part_path(p, temp_suffix)
     if part.exists():
-        raise ConfigError(
+        raise OutputError(
             f"{shown}: {part} exists (an unfinished or interrupted output); "
             "recover or remove it first"
         )
     parent = p.parent
     if not parent.is_dir():
-        raise ConfigError(f"{shown}: folder {parent} does not exist")
+        raise OutputError(f"{shown}: folder {parent} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"{shown}: folder {parent} is not writable")
+        raise OutputError(f"{shown}: folder {parent} is not writable")
     return p
 
 

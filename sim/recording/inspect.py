@@ -117,6 +117,7 @@ def inspect(path: str | os.PathLike[str]) -> InspectReport:
     """Read the whole recording once and report on it (RecordingError if unreadable)."""
     p = Path(path)
     with RecordingReader(p) as r:
+        r.verify()  # the data section's CRC: a flipped byte anywhere is an error
         times: dict[str, list[int]] = {c.key: [] for c in ch.CHANNELS}
         seqs: dict[str, list[int]] = {"frames": []}
         force = r.force()
@@ -167,6 +168,14 @@ def format_report(rep: InspectReport, *, full_metadata: bool = False) -> str:
     lines = [
         f"{rep.path}  ({rep.size_bytes / 1e6:.2f} MB, profile {rep.profile!r}, {rep.library})",
         f"  duration {rep.duration_s:.3f} s  (t = {rep.start_s:.3f} s to {rep.end_s:.3f} s)",
+    ]
+    interrupted = rep.metadata.get(ch.METADATA_INTERRUPTED)
+    if interrupted is not None:
+        lines.append(
+            f"  warning: this recording did not finish ({interrupted.get('reason', '?')}): "
+            "its data ends there, the run is incomplete"
+        )
+    lines += [
         "",
         f"  {'topic':<18s} {'schema':<26s} {'messages':>8s} {'samples':>8s} {'rate/Hz':>9s}"
         f" {'nominal':>8s} {'max gap/ms':>10s} {'gaps':>5s} {'dropped':>7s}",

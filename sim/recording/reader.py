@@ -14,6 +14,8 @@ hint to run `lockup recover` when it looks cut short).
 from __future__ import annotations
 
 import os
+import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +31,68 @@ from sim.recording import channels as ch
 from sim.recording.records import Event, ForceSeries, Frame, InjectorSeries, RodSnapshot
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_OPCODE = 0x02
+_DATA_END_OPCODE = 0x0F
+FOOTER_RECORD_SIZE = 1 + 8 + 8 + 8 + 4
+"""opcode, length, summary_start, summary_offset_start, summary_crc."""
+DATA_END_RECORD_SIZE = 1 + 8 + 4
+
+
+@dataclass(frozen=True)
+class FooterInfo:
+    """The footer of an MCAP file and what its CRCs say."""
+
+    summary_start: int
+    summary_offset_start: int
+    summary_crc: int
+    """0: the writer did not compute it."""
+
+
+def read_footer(fh: Any, size: int, *, check_summary: bool = True) -> FooterInfo | str:
+    """The footer of an MCAP file, with its end magic and the summary CRC checked;
+    or the reason it is unusable ("truncated...", "corrupt...")."""
+    if size < 2 * len(MCAP_MAGIC) + FOOTER_RECORD_SIZE:
+        return "truncated or unfinished recording (shorter than an MCAP header and footer)"
+    fh.seek(size - len(MCAP_MAGIC))
+    if fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        return "truncated or unfinished recording (no MCAP magic at the end)"
+    footer_at = size - len(MCAP_MAGIC) - FOOTER_RECORD_SIZE
+    fh.seek(footer_at)
+    raw = fh.read(FOOTER_RECORD_SIZE)
+    opcode, length, start, offset_start, crc = struct.unpack("<BQQQI", raw)
+    if opcode != _FOOTER_OPCODE or length != FOOTER_RECORD_SIZE - 9:
+        return "corrupt footer record"
+    if start > footer_at or offset_start > footer_at or (start and start < len(MCAP_MAGIC)):
+        return f"corrupt footer (summary offset {start} outside the file)"
+    if start and crc and check_summary:
+        fh.seek(start)
+        actual = zlib.crc32(fh.read(footer_at + 1 + 8 + 8 + 8 - start))
+        if actual != crc:
+            return f"corrupt summary (CRC {actual:#010x}, the footer says {crc:#010x})"
+    return FooterInfo(start, offset_start, crc)
+
+
+def data_section_crc(fh: Any, footer: FooterInfo) -> tuple[int, int] | None:
+    """(stored, computed) CRC of the data section (None: not recorded or no summary)."""
+    if not footer.summary_start:
+        return None
+    at = footer.summary_start - DATA_END_RECORD_SIZE
+    fh.seek(at)
+    raw = fh.read(DATA_END_RECORD_SIZE)
+    if len(raw) != DATA_END_RECORD_SIZE:
+        return None
+    opcode, length, stored = struct.unpack("<BQI", raw)
+    if opcode != _DATA_END_OPCODE or length != 4 or stored == 0:
+        return None
+    fh.seek(0)
+    crc, left = 0, at
+    while left > 0:
+        block = fh.read(min(left, 1 << 22))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        left -= len(block)
+    return stored, crc
 
 
 @dataclass(frozen=True)
@@ -70,6 +134,10 @@ class RecordingReader:
         head = self._file.read(MAGIC_SIZE)
         if head != MCAP_MAGIC:
             raise RecordingError(f"{self.path}: not an MCAP file (wrong magic bytes)")
+        footer = read_footer(self._file, size)
+        if isinstance(footer, str):
+            raise RecordingError(f"{self.path}: {footer}; " + _recover_hint(self.path))
+        self._footer = footer
         self._file.seek(0)
         try:
             self._mcap = SeekingReader(self._file, validate_crcs=True)
@@ -120,6 +188,21 @@ class RecordingReader:
             self._header = self._mcap.get_header()
         except Exception as exc:
             raise self._corrupt(exc) from None
+
+    def verify(self) -> None:
+        """Check the CRC of the whole data section (every chunk, index and record
+        before the summary); RecordingError when it does not match."""
+        crcs = data_section_crc(self._file, self._footer)
+        if crcs is not None and crcs[0] != crcs[1]:
+            raise RecordingError(
+                f"{self.path}: corrupt data section (CRC {crcs[1]:#010x}, the file says "
+                f"{crcs[0]:#010x}); " + _recover_hint(self.path)
+            )
+
+    @property
+    def interrupted(self) -> dict[str, str] | None:
+        """The "interrupted" metadata record of a recording that did not finish."""
+        return self._metadata.get(ch.METADATA_INTERRUPTED)
 
     # -- whole-file facts -------------------------------------------------------------
     @property
