@@ -7,7 +7,7 @@ the value and the range:
 
     >>> Rod(youngs_modulus_pa=-1.0)
     Traceback (most recent call last):
-    sim.errors.ConfigError: rod.youngs_modulus_pa = -1.0: allowed range (0, inf)
+    sim.errors.ConfigError: rod.youngs_modulus_pa = -1.0: allowed range (0, 1e+13]
 
 A TOML case file has one table per section (all optional, defaults from the
 paper's Fig. 3 case)::
@@ -28,14 +28,17 @@ paper's Fig. 3 case)::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 import tomli_w
+from pydantic import ConfigDict, TypeAdapter, ValidationError
 
 from sim import theory
 from sim.errors import ConfigError
@@ -73,6 +76,8 @@ def choice(default: str, doc: str, options: tuple[str, ...]) -> Any:
 
 def _fmt_range(m: Mapping[str, Any]) -> str:
     def f(x: float) -> str:
+        if isinstance(x, int):
+            return str(x)
         return "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:g}"
 
     left = "(" if m["lo_open"] or m["lo"] == -math.inf else "["
@@ -80,17 +85,64 @@ def _fmt_range(m: Mapping[str, Any]) -> str:
     return f"{left}{f(m['lo'])}, {f(m['hi'])}{right}"
 
 
+_STRICT = ConfigDict(strict=True)
+_KINDS = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
+
+
+@functools.cache
+def _adapters(cls: type) -> dict[str, tuple[TypeAdapter[Any], str]]:
+    """Per field: a strict pydantic validator of its declared type, and that type in words.
+
+    Strict: no coercion, so "no" is not a bool, 2.5 not an int, "5" not a number,
+    True not a number; an int is a number (and becomes a float)."""
+    hints = typing.get_type_hints(cls)
+    out: dict[str, tuple[TypeAdapter[Any], str]] = {}
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        args = [a for a in typing.get_args(hint) if a is not type(None)] or [hint]
+        kind = " or ".join(_KINDS.get(a, getattr(a, "__name__", str(a))) for a in args)
+        if type(None) in typing.get_args(hint):
+            kind += " (or unset)"
+        out[f.name] = (TypeAdapter(hint, config=_STRICT), kind)
+    return out
+
+
+def short_repr(value: Any, limit: int = 40) -> str:
+    """repr(value), cut to `limit` characters (a 401-digit integer is one line)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 12]}... ({len(text)} chars)"
+
+
+def check_type(name: str, value: Any, adapter: TypeAdapter[Any], kind: str, rng: str = "") -> Any:
+    """`value` validated (strictly) against a field's type; ConfigError naming the
+    field, the value and what is allowed otherwise."""
+    if type(value).__module__ == "numpy" and hasattr(value, "item"):
+        value = value.item()  # numpy scalars from a study's grid are plain numbers
+    try:
+        return adapter.validate_python(value)
+    except ValidationError:
+        where = f" in {rng}" if rng else ""
+        raise ConfigError(f"{name} = {short_repr(value)}: must be {kind}{where}") from None
+
+
 def _validate(obj: Any) -> None:
-    """Check every field of a model dataclass against its declared range."""
+    """Check every field of a model dataclass: its type, then its declared range."""
     section = obj.SECTION
+    adapters = _adapters(type(obj))  # type: ignore[arg-type]
     for f in dataclasses.fields(obj):
         m = f.metadata
-        value = getattr(obj, f.name)
         name = f"{section}.{f.name}"
+        adapter, kind = adapters[f.name]
+        rng = _fmt_range(m) if "lo" in m else ""
+        if "options" in m:
+            rng = ", ".join(map(repr, m["options"]))
+        value = check_type(name, getattr(obj, f.name), adapter, kind, rng)
+        object.__setattr__(obj, f.name, value)
         if "options" in m:
             if value not in m["options"]:
                 raise ConfigError(
-                    f"{name} = {value!r}: allowed values {', '.join(map(repr, m['options']))}"
+                    f"{name} = {short_repr(value)}: allowed values "
+                    f"{', '.join(map(repr, m['options']))}"
                 )
             continue
         if "lo" not in m:
@@ -99,13 +151,11 @@ def _validate(obj: Any) -> None:
             if m["optional"]:
                 continue
             raise ConfigError(f"{name} is required: allowed range {_fmt_range(m)}")
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{name} = {value!r}: must be a number in {_fmt_range(m)}")
         v = float(value)
         too_low = v < m["lo"] or (m["lo_open"] and v == m["lo"])
         too_high = v > m["hi"] or (m["hi_open"] and v == m["hi"])
         if not math.isfinite(v) or too_low or too_high:
-            raise ConfigError(f"{name} = {value!r}: allowed range {_fmt_range(m)}")
+            raise ConfigError(f"{name} = {short_repr(value)}: allowed range {_fmt_range(m)}")
 
 
 class Section:
@@ -126,6 +176,11 @@ class Section:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Any:
         known = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        if not isinstance(data, Mapping):
+            raise ConfigError(
+                f"{cls.SECTION} = {short_repr(data)}: must be a table [{cls.SECTION}] "
+                f"of fields ({', '.join(sorted(known))})"
+            )
         for key in data:
             if key not in known:
                 raise ConfigError(
@@ -143,20 +198,21 @@ class Rod(Section):
 
     SECTION: ClassVar[str] = "rod"
 
-    diameter_m: float = num(3.16e-3, "outer diameter d", lo=0, lo_open=True)
-    youngs_modulus_pa: float = num(1.29e6, "Young's modulus E", lo=0, lo_open=True)
+    diameter_m: float = num(3.16e-3, "outer diameter d", lo=0, hi=1, lo_open=True)
+    youngs_modulus_pa: float = num(1.29e6, "Young's modulus E", lo=0, hi=1e13, lo_open=True)
     poisson_ratio: float = num(0.5, "Poisson ratio nu", lo=-1, hi=0.5, lo_open=True)
     shear_modulus_pa: float | None = num(
         None,
         "shear modulus G (overrides the Poisson ratio when set)",
         lo=0,
+        hi=1e13,
         lo_open=True,
         optional=True,
     )
     density_kg_m3: float = num(
-        1210.0, "volumetric mass rho (effective, i.e. buoyed)", lo=0, lo_open=True
+        1210.0, "volumetric mass rho (effective, i.e. buoyed)", lo=0, hi=1e5, lo_open=True
     )
-    natural_curvature_1_m: float = num(0.0, "natural curvature kappa_n", lo=0)
+    natural_curvature_1_m: float = num(0.0, "natural curvature kappa_n", lo=0, hi=1e4)
     curvature_plane_rad: float = num(
         0.0,
         "angle of the natural curvature's plane about the rod axis, from d1",
@@ -164,7 +220,9 @@ class Rod(Section):
         hi=math.pi,
     )
     inner_diameter_m: float = num(0.0, "bore of a tubular rod (0: solid)", lo=0)
-    spool_length_m: float = num(3.0, "rod length available on the spool", lo=0, lo_open=True)
+    spool_length_m: float = num(
+        3.0, "rod length available on the spool", lo=0, hi=1e5, lo_open=True
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -244,8 +302,8 @@ class Pipe(Section):
 
     SECTION: ClassVar[str] = "pipe"
 
-    inner_diameter_m: float = num(12.0e-3, "inner diameter D", lo=0, lo_open=True)
-    length_m: float = num(2.46, "pipe length L", lo=0, lo_open=True)
+    inner_diameter_m: float = num(12.0e-3, "inner diameter D", lo=0, hi=2, lo_open=True)
+    length_m: float = num(2.46, "pipe length L", lo=0, hi=1e5, lo_open=True)
     inclination_rad: float = num(
         0.0,
         "inclination of the axis above horizontal (the paper: 0)",
@@ -331,7 +389,9 @@ class Injection(Section):
     SECTION: ClassVar[str] = "injection"
 
     speed_m_s: float = num(0.1, "injection speed v", lo=0, hi=RIG_MAX_SPEED_M_S, lo_open=True)
-    target_length_m: float = num(2.4, "stop injecting at this injected length", lo=0, lo_open=True)
+    target_length_m: float = num(
+        2.4, "stop injecting at this injected length", lo=0, hi=1e5, lo_open=True
+    )
 
 
 @dataclass(frozen=True)
@@ -361,7 +421,7 @@ class Numerics(Section):
     injector: str = choice(
         "clamped", "injector condition: Eq. 14 clamp, or pinned", ("clamped", "pinned")
     )
-    material_damping_s: float = num(0.0, "Kelvin-Voigt retardation time (0: off)", lo=0)
+    material_damping_s: float = num(0.0, "Kelvin-Voigt retardation time (0: off)", lo=0, hi=1)
     rotary_inertia_scale: float = num(
         1.0,
         "factor on the cross-sections' rotary inertia (> 1 lifts the shear-rotation step limit)",
@@ -385,24 +445,26 @@ class Numerics(Section):
         lo_open=True,
         optional=True,
     )
-    seed: int = num(0, "seed of the random imperfection", lo=0)
+    seed: int = num(0, "seed of the random imperfection", lo=0, hi=2**64 - 1)
     imperfection: float = num(0.05, "peak lateral perturbation force relative to w", lo=0, hi=10)
-    imperfection_decay_s: float = num(1.0, "e-folding time of the perturbation", lo=0, lo_open=True)
-    snapshot_rate_hz: float = num(FRAME_RATE_HZ, "rate of centreline snapshots", lo=0, lo_open=True)
-    force_rate_hz: float = num(1000.0, "rate of the injection force output", lo=0, lo_open=True)
+    imperfection_decay_s: float = num(
+        1.0, "e-folding time of the perturbation", lo=0, hi=1e6, lo_open=True
+    )
+    snapshot_rate_hz: float = num(
+        FRAME_RATE_HZ, "rate of centreline snapshots", lo=0, hi=1e4, lo_open=True
+    )
+    force_rate_hz: float = num(
+        1000.0, "rate of the injection force output", lo=0, hi=1e5, lo_open=True
+    )
     stop_at_lockup: bool = field(default=True, metadata={"doc": "stop when lock-up is found"})
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
-            raise ConfigError(f"numerics.seed = {self.seed!r}: must be an integer >= 0")
-        if not isinstance(self.stop_at_lockup, bool):
-            raise ConfigError(f"numerics.stop_at_lockup = {self.stop_at_lockup!r}: must be a bool")
 
 
 SECTIONS: dict[str, type[Section]] = {
     c.SECTION: c for c in (Rod, Pipe, Friction, Injection, Numerics)
 }
+
+
+_NAME: TypeAdapter[str] = TypeAdapter(str, config=_STRICT)
 
 
 @dataclass(frozen=True)
@@ -417,6 +479,14 @@ class Case:
     numerics: Numerics = field(default_factory=Numerics)
 
     def __post_init__(self) -> None:
+        name = check_type("name", self.name, _NAME, "a string")
+        object.__setattr__(self, "name", name)
+        for section, cls in SECTIONS.items():
+            if not isinstance(getattr(self, section), cls):
+                raise ConfigError(
+                    f"{section} = {short_repr(getattr(self, section))}: must be a "
+                    f"sim.model.{cls.__name__}"
+                )
         if self.pipe.inner_diameter_m <= self.rod.diameter_m:
             raise ConfigError(
                 f"pipe.inner_diameter_m = {self.pipe.inner_diameter_m!r}: allowed range "
@@ -427,6 +497,19 @@ class Case:
             raise ConfigError(
                 f"injection.target_length_m = {self.injection.target_length_m!r}: allowed range "
                 f"(0, {reach!r}] (the pipe's length and the spool's, whichever is shorter)"
+            )
+        self._check_resolution()
+
+    def _check_resolution(self) -> None:
+        """The element length must resolve the buckling wavelength lambda (Eq. 2):
+        at most lambda / 4 (studies ask elements_per_lambda >= 4 likewise)."""
+        el = self.numerics.element_length_m
+        top = self.wavelength_m / 4
+        if not math.isfinite(top) or el > top:
+            raise ConfigError(
+                f"numerics.element_length_m = {short_repr(el)}: allowed range (0, {top:.4g}] "
+                f"(a quarter of the buckling wavelength lambda = {self.wavelength_m:.4g} m, "
+                "Eq. 2)"
             )
 
     # -- derived scales ----------------------------------------------------------
@@ -489,17 +572,20 @@ class Case:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Case:
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"case = {short_repr(data)}: must be a table of sections")
         for key in data:
             if key != "name" and key not in SECTIONS:
                 raise ConfigError(f"{key}: unknown section (allowed: name, {', '.join(SECTIONS)})")
         kwargs: dict[str, Any] = {s: c.from_dict(data.get(s, {})) for s, c in SECTIONS.items()}
-        return cls(name=str(data.get("name", cls.name)), **kwargs)
+        return cls(name=data.get("name", cls.name), **kwargs)
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.to_dict())
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(self.to_toml())
+        with Path(path).open("x", encoding="utf-8") as fh:  # never over an existing file
+            fh.write(self.to_toml())
 
     @classmethod
     def from_toml(cls, text: str, source: str = "<string>") -> Case:
@@ -513,9 +599,13 @@ class Case:
     def load(cls, path: str | Path) -> Case:
         p = Path(path)
         try:
-            text = p.read_text()
+            text = p.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"{p}: cannot read case file ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(
+                f"{p}: not a UTF-8 text file (byte {exc.start}); not a case"
+            ) from None
         return cls.from_toml(text, source=str(p))
 
 

@@ -78,7 +78,11 @@ def friction_force(mu: float, w: float, length: float) -> float:
 def helical_initiation_length(
     EI: float, w: float, dr: float, mu: float, helical: Helical = "chen"
 ) -> float:
-    """Eq. 7: l_h = P_h / (mu w) = (2 sqrt 2 / mu) sqrt(EI / (w dr)) with the paper's P_h."""
+    """Eq. 7: l_h = P_h / (mu w) = (2 sqrt 2 / mu) sqrt(EI / (w dr)) with the paper's P_h.
+
+    Frictionless (mu = 0): no axial load builds up (Eq. 6), so l_h = inf."""
+    if mu == 0:
+        return math.inf
     return helical_load(EI, w, dr, helical) / (mu * w)
 
 
@@ -122,6 +126,8 @@ def lockup_length(
     (W_n = w + dr P^2 / (4 EI)) the divergence comes earlier, at about 1.44 l_h.
     """
     l_h = helical_initiation_length(EI, w, dr, mu, helical)
+    if mu == 0:
+        return math.inf  # frictionless: no lock-up
     p_h = helical_load(EI, w, dr, helical)
     a = dr / (4 * EI)
     if not self_weight:
@@ -138,6 +144,8 @@ def lockup_length_curved(
     recovers Eq. 9.
     """
     p_h = helical_load(EI, w, dr, helical)
+    if mu == 0:
+        return math.inf  # frictionless: no lock-up
     if kappa_n == 0:
         return p_h / (mu * w) + 4 * EI / (mu * dr * p_h)
     return p_h / (mu * w) + 2 / (mu * kappa_n) * math.log1p(2 * EI * kappa_n / (dr * p_h))
@@ -145,6 +153,8 @@ def lockup_length_curved(
 
 def helical_initiation_length_dimensionless(mu: float, xi_dr: float) -> float:
     """Eq. 21: l_h / lambda = sqrt(2) / (2 pi^2) / (mu xi_dr), for Chen's P_h."""
+    if mu == 0:
+        return math.inf
     return math.sqrt(2) / (2 * math.pi**2) / (mu * xi_dr)
 
 

@@ -21,7 +21,7 @@ def test_default_is_the_papers_fig3_case():
     [
         (
             lambda: Rod(youngs_modulus_pa=-1.0),
-            r"rod.youngs_modulus_pa = -1.0: allowed range \(0, inf\)",
+            r"rod.youngs_modulus_pa = -1.0: allowed range \(0, 1e\+13\]",
         ),
         (lambda: Rod(youngs_modulus_pa=0.0), r"rod.youngs_modulus_pa = 0.0"),
         (lambda: Rod(poisson_ratio=0.6), r"rod.poisson_ratio = 0.6: allowed range \(-1, 0.5\]"),

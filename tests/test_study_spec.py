@@ -84,7 +84,10 @@ def test_dimensionless_targets_are_hit(xi_r, xi_dr):
 
 
 def test_eta_shrinks_lambda_to_fit_the_speed_range():
-    case = apply_dimensionless(DEFAULT, {"xi_r": 0.01, "xi_dr": 0.002, "eta": 0.006})
+    targets = {"xi_r": 0.01, "xi_dr": 0.002, "eta": 0.006}
+    with pytest.raises(ConfigError, match="numerics.element_length_m = 0.005: allowed range"):
+        apply_dimensionless(DEFAULT, targets)  # 5 mm elements cannot resolve lambda = 8.8 mm
+    case = apply_dimensionless(DEFAULT, {**targets, "elements_per_lambda": 25})
     g = case.groups()
     assert g["eta"] == pytest.approx(0.006, rel=1e-6)
     assert case.injection.speed_m_s <= 0.2

@@ -4,21 +4,27 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from typing import Any
 
 from sim.model import Case
 
+_INT = re.compile(r"[+-]?\d+")
+_FLOAT = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|[+-]?(inf|nan)", re.IGNORECASE)
+
 
 def _parse_value(text: str) -> Any:
-    """A --set value: a TOML-ish scalar (number, true/false, or a bare string)."""
+    """A --set value: an integer, a decimal number, true/false, or else a string.
+
+    Only plain decimal notation counts as a number ("2_4" and "0x10" stay strings,
+    refused by a numeric field), so no value is read as something else."""
     low = text.lower()
     if low in ("true", "false"):
         return low == "true"
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
+    if _INT.fullmatch(text):
+        return int(text)
+    if _FLOAT.fullmatch(text):
+        return float(text)
     return text
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -54,7 +55,7 @@ def summary(result: SimResult) -> dict[str, Any]:
     }
     mu_w = result.case.friction.mu * result.case.rod.weight_per_length
     theory = {
-        "l_s": pred["P_s"] / mu_w,
+        "l_s": pred["P_s"] / mu_w if mu_w > 0 else math.inf,  # Eqs. 1, 6; inf if frictionless
         "l_h": pred["l_h"],
         "P_h": pred["P_h"],
         "l_l": pred["l_l"],

@@ -53,6 +53,10 @@ def run(args: argparse.Namespace) -> int:
         print_json({"case": case.name, **pred})
         return 0
     print(format_table(case.name, pred))
+    if case.friction.mu == 0:
+        print("\n  frictionless (mu = 0): the injection force never builds up (Eq. 6), so the rod "
+              "neither buckles by friction nor locks up: l_h = l_l = inf")  # fmt: skip
+        return 0
     from sim.column import onset_delay
 
     delay = onset_delay(pred["xi_dr"], pred["mu"], injector=case.numerics.injector)

@@ -54,6 +54,9 @@ def _sized(case: Case, targets: dict[str, Any], lam: float) -> dict[str, Any]:
         "rod.youngs_modulus_pa": modulus_for(case.rod.density_kg_m3, lam, r, dr),
         "pipe.inner_diameter_m": 2 * (r + dr),
         "injection.target_length_m": 1e-3,
+        # provisional, so that the sized case resolves lambda; the caller's element
+        # length (or elements_per_lambda) decides in the end
+        "numerics.element_length_m": min(case.numerics.element_length_m, lam / 4),
     }
     sized = case.with_overrides(over)
     reach = 2 * lockup_length(
@@ -108,4 +111,7 @@ def apply_dimensionless(case: Case, targets: dict[str, Any]) -> Case:
         if n < 4:
             raise ConfigError(f"elements_per_lambda = {n!r}: allowed range [4, inf)")
         over["numerics.element_length_m"] = lam / n
+    elif "numerics.element_length_m" in over:
+        # no elements_per_lambda: the case's own element length (refused if too coarse)
+        over["numerics.element_length_m"] = case.numerics.element_length_m
     return case.with_overrides(over) if over else case
