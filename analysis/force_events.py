@@ -8,10 +8,10 @@ and a simulated recording go through the same code:
   meaningful averaged, facts file), from the 1 kHz force and the injector's
   logged position;
 - `force_at`: P_h as the mean (and spread) over |l - l_h| < 2 cm (paper section 5.2);
-- `friction_coefficient`: mu from the slope of the straight regime, P = mu w l (Eq. 6);
-- `lockup_from_force`: where the force runs away and stays up (dP/dl far above
-  the straight regime's mu w while injection goes on), and `lockup_from_tip`: where the rod's
-  tip stops advancing while the injector pushes (the experiment's definition).
+- `friction_coefficient`: mu from the slope of the straight regime, P = mu w l (Eq. 6).
+
+The event rules themselves (the P_h window, lock-up from the force, the tip stop,
+time to injected length) are `sim.events`, shared with the engine and the rig.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis.errors import AnalysisError
+from sim import events as ev
 
 
 @dataclass(frozen=True)
@@ -34,15 +35,6 @@ class ForceCurve:
 
     def __len__(self) -> int:
         return len(self.l_m)
-
-
-def injected_length_at(
-    t_ns: np.ndarray, inj_t_ns: np.ndarray, inj_length_m: np.ndarray
-) -> np.ndarray:
-    """The injected length at times `t_ns`, linear between injector states."""
-    if len(inj_t_ns) < 2:
-        raise AnalysisError("injector channel: fewer than 2 states, cannot map time to length")
-    return np.interp(t_ns.astype(np.float64), inj_t_ns.astype(np.float64), inj_length_m)
 
 
 def tare(t_ns: np.ndarray, force_n: np.ndarray, t0_ns: int, t1_ns: int) -> float:
@@ -60,7 +52,7 @@ def force_curve(
     inj_length_m: np.ndarray,
     *,
     tare_n: float = 0.0,
-    bin_m: float = 1e-3,
+    bin_m: float = ev.BIN_M,
     t0_ns: int | None = None,
     t1_ns: int | None = None,
 ) -> ForceCurve:
@@ -77,7 +69,9 @@ def force_curve(
     if t1_ns is not None:
         sel &= t_ns <= t1_ns
     t, p = t_ns[sel], force_n[sel] - tare_n
-    length = injected_length_at(t, inj_t_ns, inj_length_m)
+    if len(inj_t_ns) < 2:
+        raise AnalysisError("injector channel: fewer than 2 states, cannot map time to length")
+    length = ev.length_at(t, inj_t_ns, inj_length_m)
     growing = np.gradient(length) > 0 if len(length) > 1 else np.zeros(len(length), bool)
     length, p = length[growing], p[growing]
     if len(length) == 0:
@@ -95,15 +89,17 @@ def force_curve(
     return ForceCurve(l_m=lsum, P_n=mean, P_std_n=std, tare_n=float(tare_n))
 
 
-def force_at(curve: ForceCurve, l_m: float, half_window_m: float = 0.02) -> tuple[float, float]:
-    """Mean and standard deviation of P over |l - l_m| < half_window (paper: 2 cm)."""
-    sel = np.abs(curve.l_m - l_m) < half_window_m
-    if not sel.any():
+def force_at(
+    curve: ForceCurve, l_m: float, half_window_m: float = ev.P_H_HALF_WINDOW_M
+) -> tuple[float, float]:
+    """Mean and standard deviation of P over |l - l_m| < half_window (`sim.events.force_window`)."""
+    mean, std, _ = ev.force_window(curve.l_m, curve.P_n, l_m, half_window_m)
+    if mean is None or std is None:
         raise AnalysisError(
             f"no force within {half_window_m * 100:g} cm of l = {l_m:.3f} m "
             f"(the curve covers {curve.l_m[0]:.3f} to {curve.l_m[-1]:.3f} m)"
         )
-    return float(np.mean(curve.P_n[sel])), float(np.std(curve.P_n[sel]))
+    return mean, std
 
 
 def friction_coefficient(curve: ForceCurve, w_n_m: float, l_min_m: float, l_max_m: float) -> float:
@@ -120,57 +116,3 @@ def friction_coefficient(curve: ForceCurve, w_n_m: float, l_min_m: float, l_max_
         )
     l, p = curve.l_m[sel], curve.P_n[sel]
     return float(np.dot(l, p) / np.dot(l, l) / w_n_m)
-
-
-def lockup_from_force(
-    curve: ForceCurve,
-    mu_w_n_m: float,
-    *,
-    after_m: float = 0.0,
-    slope_factor: float = 40.0,
-    span_m: float = 0.02,
-) -> float | None:
-    """The injected length where P runs away: the first l > after_m from which P
-    rises, over `span_m` of injection, faster than slope_factor x mu w (Eq. 6's
-    slope) and stays up.
-
-    The rise is taken from the mean of the window's first quarter to the minimum
-    of its last quarter, so a spike (the snap to the top at helical initiation, a
-    new helical pitch) does not count (the rig's live stop, `rig.safety.LockupDetector`,
-    uses the window's end points to stop at once). By Eq. 8 the slope on a helix is
-    mu dr P^2 / (4 EI): twice mu w at P_h, 40 mu w at about 4.5 P_h, infinite at
-    lock-up (Eq. 9). None if the force never runs away.
-    """
-    l, p = curve.l_m, curve.P_n
-    if len(l) < 8:
-        return None
-    ends = np.searchsorted(l, l + span_m)
-    for i in range(len(l)):
-        j = int(ends[i])
-        if j >= len(l):
-            break
-        if l[i] < after_m:
-            continue
-        q = max(1, (j - i) // 4)
-        rise = float(np.min(p[j - q + 1 : j + 1]) - np.mean(p[i : i + q]))
-        if rise > slope_factor * mu_w_n_m * (l[j] - l[i]) * 0.75:
-            return float(l[i])
-    return None
-
-
-def lockup_from_tip(
-    length_m: np.ndarray, tip_x_m: np.ndarray, *, span_m: float = 0.02, ratio: float = 0.1
-) -> float | None:
-    """The injected length from which the tip advances less than `ratio` of the
-    injection over the next `span_m` of injection (the experiment's lock-up)."""
-    if len(length_m) < 2:
-        return None
-    order = np.argsort(length_m)
-    l, x = length_m[order], tip_x_m[order]
-    j = np.searchsorted(l, l + span_m)
-    for i in range(len(l)):
-        if j[i] >= len(l):
-            break
-        if (x[j[i]] - x[i]) < ratio * (l[j[i]] - l[i]):
-            return float(l[i])
-    return None

@@ -15,11 +15,13 @@ Per frame, the normalised height of each column is
     H = (axis_row - centre_row) / rest_offset_px       (-1 resting, +1 at the top)
 
 and the frame's signal is the largest H that `min_columns` neighbouring columns
-all reach (one noisy column cannot trigger). Helical initiation is the first
-frame of `persistence_frames` consecutive frames whose signal reaches
+all reach (one noisy column cannot trigger). Helical initiation is the engine's
+rule (`sim.events.helical_initiation`): the first frame of `persistence_frames`
+(`HELICAL_HOLD_CHECKS`) consecutive frames whose signal reaches
 1 - tolerance_px / rest_offset_px; the sub-frame time interpolates the signal
 linearly between that frame and the one before. The time becomes an injected
-length through the injector's logged position.
+length through the injector's logged position. From a recording:
+`analysis.pipeline.video_onset`.
 
 A top view sees y = dr sin(theta), which cannot tell theta from pi - theta: from a
 top view the onset is reported as undeterminable, never as a number.
@@ -27,26 +29,16 @@ top view the onset is reported as undeterminable, never as a number.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from analysis.errors import AnalysisError
-from analysis.tracking import (
-    Calibration,
-    TrackedProfile,
-    Tracker,
-    average_frames,
-    background_ahead_of_tip,
-)
+from analysis.tracking import TrackedProfile
 from sim.camera import CameraModel
-
-FOUND = "found"
-NOT_REACHED = "not_reached"
-UNDETERMINABLE = "undeterminable"
+from sim.events import HELICAL_HOLD_CHECKS, Status, helical_initiation
 
 TOP_VIEW_REASON = (
     "a top view sees the lateral position dr sin(theta), which cannot tell theta from "
@@ -58,8 +50,8 @@ TOP_VIEW_REASON = (
 class Onset:
     """Helical initiation found in a frame sequence, or why it was not."""
 
-    status: str
-    """"found", "not_reached" (the rod never reached the top) or "undeterminable"."""
+    status: Status
+    """FOUND, NOT_REACHED (the rod never reached the top) or UNDETERMINABLE."""
     reason: str
     t_ns: int | None = None
     """Sub-frame time of the onset."""
@@ -80,7 +72,7 @@ class Onset:
 
     @property
     def found(self) -> bool:
-        return self.status == FOUND
+        return self.status == Status.FOUND
 
     def summary(self) -> dict[str, Any]:
         """The scalar fields, JSON-friendly (for the recording's analysis)."""
@@ -119,7 +111,7 @@ def detect_helical_onset(
     min_rest_columns: int = 50,
     tolerance_px: float = 0.5,
     min_columns: int = 5,
-    persistence_frames: int = 3,
+    persistence_frames: int = HELICAL_HOLD_CHECKS,
 ) -> Onset:
     """Helical initiation from tracked side-view frames (module docstring).
 
@@ -139,7 +131,7 @@ def detect_helical_onset(
     views = {p.view for p in profiles}
     if views != {"side"}:
         if "top" in views:
-            return Onset(status=UNDETERMINABLE, reason=TOP_VIEW_REASON)
+            return Onset(status=Status.UNDETERMINABLE, reason=TOP_VIEW_REASON)
         raise AnalysisError(f"profiles of views {sorted(views)}: need the side view")
     for name, value, lo in (
         ("rest_frames", rest_frames, 1),
@@ -172,38 +164,28 @@ def detect_helical_onset(
     signal = windows.max(axis=1)
     signal_out = np.where(np.isfinite(signal), signal, np.nan)
 
-    above = signal >= threshold
-    n = above.size
-    run = np.ones(n, bool)
-    for k in range(persistence_frames):
-        shifted = np.zeros(n, bool)
-        shifted[: n - k] = above[k:]
-        run &= shifted
-    first = np.flatnonzero(run)
+    crossing = helical_initiation(times, signal_out, threshold, persistence_frames)
     common: dict[str, Any] = {"rest_offset_px": rest, "threshold": threshold, "signal": signal_out}
-    if first.size == 0:
+    if crossing is None:
         return Onset(
-            status=NOT_REACHED,
+            status=Status.NOT_REACHED,
             reason=(
                 f"the rod never stayed at the top (within {tolerance_px} px of the mirror image "
                 f"of its rest position) for {persistence_frames} frames"
             ),
             **common,
         )
-    i = int(first[0])
+    i, t_onset, fraction = crossing.index, crossing.t_ns, crossing.fraction
     if i > 0 and np.isfinite(signal[i - 1]):
-        fraction = float(np.clip((threshold - signal[i - 1]) / (signal[i] - signal[i - 1]), 0, 1))
-        t_onset = int(round(times[i - 1] + fraction * (times[i] - times[i - 1])))
         reason = "rod reached the mirror image of its rest position"
     else:
-        fraction, t_onset = 1.0, int(times[i])
         reason = "rod at the top from its first measured frame: no sub-frame estimate"
     column = float(np.argmax(windows[i]) + (min_columns - 1) / 2)
     length = None
     if injected_length_at is not None:
         length = float(np.asarray(injected_length_at(np.array([t_onset]))).reshape(-1)[0])
     return Onset(
-        status=FOUND,
+        status=Status.FOUND,
         reason=reason,
         t_ns=t_onset,
         injected_length_m=length,
@@ -213,103 +195,3 @@ def detect_helical_onset(
         x_m=None if camera is None else float(camera.column_to_x(column)),
         **common,
     )
-
-
-# ---------------------------------------------------------------------------------------
-# From a recording
-# ---------------------------------------------------------------------------------------
-
-
-def _grey(image: np.ndarray) -> np.ndarray:
-    if image.ndim == 3:
-        import cv2
-
-        return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    return image
-
-
-def tracker_for_recording(
-    reader: Any, *, background_frames: Sequence[np.ndarray] | None = None
-) -> Tracker:
-    """Calibrate on a recording's empty-pipe frames and return the tracker.
-
-    The background is the mean of `background_frames` if given, else of the
-    frames before the rod entered (injected length <= 0), else it is assembled
-    from the columns ahead of the rod's tip (`background_ahead_of_tip`).
-    Pipe and rod diameters come from the "case" metadata, the nominal camera from
-    the "camera" metadata (if any).
-    """
-    from sim.recording import channels as ch
-    from sim.recording.metadata import case_from_record
-
-    meta = reader.metadata
-    if ch.METADATA_CASE not in meta:
-        raise AnalysisError(f"{reader.path}: no case metadata: pipe diameter unknown")
-    case = case_from_record(meta[ch.METADATA_CASE])
-    nominal = (
-        CameraModel.from_metadata(meta[ch.METADATA_CAMERA]) if ch.METADATA_CAMERA in meta else None
-    )
-    if background_frames is not None:
-        background = average_frames(_grey(f) for f in background_frames)
-    else:
-        background = _recording_background(reader, nominal)
-    return Tracker.from_background_frames(
-        [background],
-        case.pipe.inner_diameter_m,
-        rod_diameter_m=case.rod.diameter_m,
-        nominal=nominal,
-    )
-
-
-def _recording_background(reader: Any, nominal: CameraModel | None) -> np.ndarray:
-    """Frames before the rod entered the pipe, or else the columns ahead of its tip."""
-    starts = [e.t_ns for e in reader.events() if e.kind == "inject_start"]
-    t_start = min(starts) if starts else None
-
-    def with_lengths() -> Iterator[tuple[np.ndarray, float, int]]:
-        for f in reader.frames():
-            length = float(np.asarray(reader.injected_length_at(np.array([f.t_ns]))).reshape(-1)[0])
-            yield _grey(f.image), length, f.t_ns
-
-    empty = []
-    for image, length, t_ns in with_lengths():
-        unlogged = math.isnan(length) and t_start is not None and t_ns < t_start
-        if not (length <= 0.0 or unlogged):
-            break
-        empty.append(image)
-    if empty:
-        return average_frames(empty)
-    if nominal is None:
-        raise AnalysisError(
-            f"{reader.path}: the rod is in the pipe from the first frame and the recording has "
-            "no camera metadata: give background_frames"
-        )
-    return background_ahead_of_tip(((img, ln) for img, ln, _ in with_lengths()), nominal)
-
-
-def onset_from_recording(
-    reader: Any,
-    *,
-    background_frames: Sequence[np.ndarray] | None = None,
-    progress: bool = False,
-    **detect: Any,
-) -> tuple[Onset, Calibration]:
-    """Track every frame of a recording (simulated or filmed) and detect the onset.
-
-    `reader` is a `sim.recording.RecordingReader`; `detect` goes to
-    `detect_helical_onset`. Returns the onset and the calibration it used.
-    """
-    tracker = tracker_for_recording(reader, background_frames=background_frames)
-    frames: Any = reader.frames()
-    if progress:
-        from tqdm import tqdm
-
-        frames = tqdm(frames, total=reader.message_count("frames"), desc="tracking", unit="frame")
-    times, profiles = [], []
-    for f in frames:
-        times.append(f.t_ns)
-        profiles.append(tracker.track(_grey(f.image)))
-    onset = detect_helical_onset(
-        profiles, times, reader.injected_length_at, camera=tracker.camera, **detect
-    )
-    return onset, tracker.calibration

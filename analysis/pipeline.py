@@ -20,16 +20,18 @@ in what they hold:
   value (about 0); without a value it subtracts the whole mean;
 - the force: P(l) tare-corrected and binned by injected length
   (`analysis.force_events.force_curve`), mu from the straight regime (Eq. 6),
-  P_h over |l - l_h| < 2 cm (section 5.2), lock-up where P runs away;
+  P_h over |l - l_h| < 2 cm (section 5.2), lock-up where P runs away and stays up
+  (`sim.events.lockup_length`, the rule of the rig's live stop);
 - the video (side view): helical initiation, the first moment the rod reaches
   the top of the pipe (section 5.1), from the tracked profiles with the mirror
   rule (`analysis.onset`): "at the top" is, as in the simulator, above
   `numerics.top_height_fraction` (0.95) of the way from the axis to the mirror
   image of the rest position; a top view cannot see it and says so (`video.status`);
-- the rod shapes (a simulated recording has them): helical initiation as the
-  first snapshot in which a free node is at the top (z above
-  `numerics.top_height_fraction` dr, the engine's criterion), interpolated between snapshots, and the experiment's
-  lock-up, the tip stopping (`analysis.force_events.lockup_from_tip`);
+- the rod shapes (a simulated recording has them): helical initiation by the
+  engine's rule (`sim.events.helical_initiation`: a free node above
+  `numerics.top_height_fraction` dr in `sim.events.HELICAL_HOLD_CHECKS` snapshots in a
+  row, interpolated from the snapshot before), and the experiment's lock-up, the tip
+  stopping (`sim.events.tip_stop_length`);
 - the events the recording itself holds (a simulator's own l_h and l_l, or the
   rig's on-line lock-up);
 - the theory: `sim.theory.predict(case)` (Eqs. 3, 7, 9).
@@ -37,6 +39,7 @@ in what they hold:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -49,28 +52,18 @@ import numpy as np
 
 from analysis import force_events as fe
 from analysis.errors import AnalysisError
+from sim import events as ev
 from sim import theory
 from sim.errors import ConfigError
+from sim.events import BIN_M, Status
 from sim.model import Case
 from sim.recording import RecordingReader
 from sim.recording.records import Event
 
 TARE_DEFAULT_S = 5.0
 """The tare window before "tare_done" when the run has no "run_start" (the paper: ~5 s)."""
-P_H_HALF_WINDOW_M = 0.02
-"""P_h is the mean force over |l - l_h| < 2 cm (section 5.2)."""
 MU_FIT_RANGE = (0.2, 0.8)
 """mu is fitted over [0.2, 0.8] l_h (the straight and sinusoidal regimes, Eq. 6)."""
-BIN_M = 1e-3
-"""P(l) is averaged in 1 mm bins of injection (sliding does not damp axial waves)."""
-RUNAWAY_HOLD = 0.9
-"""A force runaway is a lock-up only if P stays above 90 % of its value at the onset."""
-
-VIDEO_DETECTED = "detected"
-VIDEO_NOT_REACHED = "not reached"
-VIDEO_UNDETERMINABLE = "undeterminable"
-VIDEO_UNTRACKED = "untracked"
-VIDEO_NO_FRAMES = "no frames"
 
 
 @dataclass(frozen=True)
@@ -93,9 +86,9 @@ class RunSpan:
 class VideoOnset:
     """Helical initiation from the side-view video (or why there is none)."""
 
-    status: str
-    """"detected", "not reached", "no frames", or "undeterminable: why" (a top view)
-    or "untracked: why" (no empty-pipe background, walls not found)."""
+    status: Status
+    """found, not_reached, no_frames, undeterminable (a top view) or untracked (no
+    empty-pipe background, walls not found); `reason` says why."""
     view: str | None = None
     reason: str = ""
     t_ns: int | None = None
@@ -117,7 +110,7 @@ class VideoOnset:
     @property
     def determinable(self) -> bool:
         """False for a top view (and when nothing could be tracked)."""
-        return self.status in (VIDEO_DETECTED, VIDEO_NOT_REACHED)
+        return self.status in (Status.FOUND, Status.NOT_REACHED)
 
 
 @dataclass(frozen=True)
@@ -165,7 +158,7 @@ class RunAnalysis:
     P_h_n: float | None
     P_h_std_n: float | None
     l_l_force_m: float | None
-    """Where P runs away (the slope exceeds 10 mu w)."""
+    """Where P runs away and stays up (`sim.events.lockup_length`, 40 mu w)."""
     video: VideoOnset
     shapes: ShapeEvents
     recorded: RecordedEvents
@@ -388,7 +381,7 @@ class InjectedLength:
         return cls(t, np.array([s[1] for s in snaps], dtype=np.float64))
 
     def __call__(self, t_ns: Any) -> np.ndarray:
-        return np.interp(np.asarray(t_ns, dtype=np.float64), self.t_ns.astype(float), self.length_m)
+        return ev.length_at(t_ns, self.t_ns, self.length_m)
 
     def at(self, t_ns: int) -> float:
         return float(self(np.array([t_ns]))[0])
@@ -402,7 +395,7 @@ class InjectedLength:
 def top_height_m(case: Case) -> float:
     """The centre height above which a node is at the top of the pipe (the engine's
     criterion: `numerics.top_height_fraction` dr)."""
-    return case.numerics.top_height_fraction * case.dr_m
+    return ev.top_height_m(case.dr_m, case.numerics.top_height_fraction)
 
 
 def shape_events(
@@ -412,8 +405,10 @@ def shape_events(
     case: Case,
     length_at: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> ShapeEvents:
-    """l_h (first snapshot with a free node at the top, linearly interpolated in time
-    between that snapshot and the one before) and the tip stop, from rod shapes.
+    """l_h (the engine's rule, `sim.events.helical_initiation`: the first of
+    `HELICAL_HOLD_CHECKS` snapshots in a row with a free node at the top, linearly
+    interpolated in time from the snapshot before) and the tip stop
+    (`sim.events.tip_stop_length`, after l_h), from rod shapes.
 
     A node is free when it lies more than one element inside the pipe (the driven
     nodes at the injector are not). `length_at` maps ns to injected length (default:
@@ -434,20 +429,14 @@ def shape_events(
         if inside.any():
             tip[i] = float(np.max(c[0][inside]))
     l_h = t_h = None
-    above = np.flatnonzero(height >= z_top)
-    if above.size:
-        i = int(above[0])
-        t = float(t_ns[i])
-        if i > 0 and math.isfinite(height[i - 1]):
-            f = (z_top - height[i - 1]) / (height[i] - height[i - 1])
-            t = float(t_ns[i - 1]) + f * float(t_ns[i] - t_ns[i - 1])
-        t_h = int(round(t))
-        if length_at is not None:
-            l_h = float(length_at(np.array([t_h]))[0])
-        else:
-            l_h = float(np.interp(t, t_ns.astype(float), length_m))
+    crossing = ev.helical_initiation(t_ns, height, z_top)
+    if crossing is not None:
+        t_h = crossing.t_ns
+        at = length_at if length_at is not None else (lambda t: ev.length_at(t, t_ns, length_m))
+        l_h = float(at(np.array([t_h]))[0])
     ok = np.isfinite(tip)
-    l_tip = fe.lockup_from_tip(length_m[ok], tip[ok]) if ok.sum() > 2 else None
+    after = l_h if l_h is not None else 0.0
+    l_tip = ev.tip_stop_length(length_m[ok], tip[ok], after_m=after) if ok.sum() > 2 else None
     return ShapeEvents(m, l_h, t_h, l_tip)
 
 
@@ -468,7 +457,9 @@ def video_onset(
 
     The tracker's background is the mean of the frames before injection (the
     empty pipe during the tare); a simulated recording, which starts injecting at
-    once, gets the empty pipe rendered with its own camera model. The camera is
+    once, gets the empty pipe rendered with its own camera model; another recording
+    without such frames but with its "camera" metadata gets the columns ahead of the
+    rod's tip (`analysis.tracking.background_ahead_of_tip`). The camera is
     calibrated on that background (walls and injector edge), the nominal camera
     of the "camera" metadata supplying what the image cannot tell.
     """
@@ -479,13 +470,21 @@ def video_onset(
     record = reader.metadata.get("camera")
     nominal = CameraModel.from_metadata(record) if record else CameraModel.for_case(case)
     if nominal.view == "top":
-        return VideoOnset(f"{VIDEO_UNDETERMINABLE}: {on.TOP_VIEW_REASON}", view="top")
+        return VideoOnset(Status.UNDETERMINABLE, view="top", reason=on.TOP_VIEW_REASON)
     empty = [_grey(f.image) for f in reader.frames(run.start_ns, run.inject_ns)]
     if not empty and reader.metadata.get("run", {}).get("source") == "simulation":
         # A simulated run injects from its first frame; its empty pipe is known exactly.
         empty = [render_background(nominal, np.random.default_rng(0), noise=0.0)]
+    if not empty and record:
+        # The rod is in the pipe from the first frame: assemble the empty pipe from the
+        # columns ahead of its tip (the nominal camera says where the columns are).
+        from analysis.tracking import background_ahead_of_tip
+
+        frames = ((_grey(f.image), length.at(f.t_ns)) for f in reader.frames(run.inject_ns))
+        with contextlib.suppress(AnalysisError):
+            empty = [background_ahead_of_tip(frames, nominal)]
     if not empty:
-        return VideoOnset(f"{VIDEO_UNTRACKED}: no frame of the empty pipe before injection")
+        return VideoOnset(Status.UNTRACKED, reason="no frame of the empty pipe before injection")
     try:
         height, width = empty[0].shape
         if (nominal.width_px, nominal.height_px) != (width, height):
@@ -501,7 +500,7 @@ def video_onset(
             empty, case.pipe.inner_diameter_m, rod_diameter_m=case.rod.diameter_m, nominal=nominal
         )
     except (AnalysisError, ConfigError) as exc:
-        return VideoOnset(f"{VIDEO_UNTRACKED}: {exc}", view=nominal.view)
+        return VideoOnset(Status.UNTRACKED, view=nominal.view, reason=str(exc))
     t_list: list[int] = []
     profiles = []
     for frame in reader.frames(run.inject_ns, run.end_ns + 1):
@@ -509,7 +508,7 @@ def video_onset(
         profiles.append(tracker.track(_grey(frame.image)))
     t_ns = np.array(t_list, dtype=np.int64)
     base = VideoOnset(
-        VIDEO_NO_FRAMES,
+        Status.NO_FRAMES,
         view=nominal.view,
         frames_tracked=len(profiles),
         tracked_t_ns=t_ns,
@@ -532,14 +531,14 @@ def video_onset(
                 profiles, t_ns, length, camera=tracker.camera, tolerance_px=tolerance
             )
     except AnalysisError as exc:
-        return dataclasses.replace(base, status=f"{VIDEO_UNTRACKED}: {exc}")
-    if found.status == on.UNDETERMINABLE:
-        return dataclasses.replace(base, status=f"{VIDEO_UNDETERMINABLE}: {found.reason}")
-    if found.status != on.FOUND or found.t_ns is None:
-        return dataclasses.replace(base, status=VIDEO_NOT_REACHED, reason=found.reason)
+        return dataclasses.replace(base, status=Status.UNTRACKED, reason=str(exc))
+    if found.status == Status.UNDETERMINABLE:
+        return dataclasses.replace(base, status=Status.UNDETERMINABLE, reason=found.reason)
+    if found.status != Status.FOUND or found.t_ns is None:
+        return dataclasses.replace(base, status=Status.NOT_REACHED, reason=found.reason)
     return dataclasses.replace(
         base,
-        status=VIDEO_DETECTED,
+        status=Status.FOUND,
         reason=found.reason,
         t_ns=int(found.t_ns),
         l_m=found.injected_length_m,
@@ -635,7 +634,7 @@ def analyse(
         if video and reader.message_count("frames"):
             vid = video_onset(reader, span, the_case, length, keep_profiles=keep_profiles)
         else:
-            vid = VideoOnset(VIDEO_NO_FRAMES)
+            vid = VideoOnset(Status.NO_FRAMES)
 
     th = theory.predict(the_case)
     l_h, l_h_source = None, None
@@ -646,7 +645,7 @@ def analyse(
     P_h = P_h_std = None
     if l_h is not None:
         try:
-            P_h, P_h_std = fe.force_at(curve, l_h, P_H_HALF_WINDOW_M)
+            P_h, P_h_std = fe.force_at(curve, l_h, ev.P_H_HALF_WINDOW_M)
         except AnalysisError as exc:
             notes.append(f"P_h: {exc}")
     l_ref = l_h if l_h is not None else th["l_h"]
@@ -657,8 +656,9 @@ def analyse(
         )
     except AnalysisError as exc:
         notes.append(f"mu: {exc}")
-    mu_w = (mu if mu is not None and mu > 0 else th["mu"]) * th["w"]
-    l_l_force = runaway_length(curve, mu_w, after_m=l_h if l_h is not None else 0.5 * l_ref)
+    slope = ev.lockup_slope_n_per_m(mu if mu is not None and mu > 0 else th["mu"], th["w"])
+    after = l_h if l_h is not None else 0.5 * l_ref
+    l_l_force = ev.lockup_onset(curve.l_m, curve.P_n, slope, after_m=after)
     return RunAnalysis(
         path=str(reader.path),
         source=source_name,
@@ -680,26 +680,6 @@ def analyse(
         injected_length_max_m=float(curve.l_m.max()),
         notes=tuple(notes),
     )
-
-
-def runaway_length(
-    curve: fe.ForceCurve, mu_w_n_m: float, *, after_m: float, span_m: float = 0.02
-) -> float | None:
-    """Lock-up from the force: where P runs away (`force_events.lockup_from_force`:
-    dP/dl above 10 mu w) and keeps rising, i.e. never falls back below
-    `RUNAWAY_HOLD` of that force for the rest of the injection. The spike of the
-    snap to the top at helical initiation (facts file) falls back, a lock-up does not.
-    """
-    start = after_m
-    while True:
-        l_l = fe.lockup_from_force(curve, mu_w_n_m, after_m=start, span_m=span_m)
-        if l_l is None:
-            return None
-        p0 = float(np.interp(l_l, curve.l_m, curve.P_n))
-        later = curve.P_n[curve.l_m >= l_l]
-        if p0 > 0 and float(later.min()) >= RUNAWAY_HOLD * p0:
-            return l_l
-        start = l_l + span_m
 
 
 def list_runs(reader: RecordingReader) -> list[RunSpan]:

@@ -23,7 +23,7 @@ from rig.daq import ForceBatch
 from rig.devices import RigDevices
 from rig.errors import GrblAlarm, LinkLost, RigError
 from rig.grbl import GrblStatus
-from rig.safety import ForceLimit
+from rig.safety import ForceLimit, LockupDetector
 
 MAX_POLL_RATE_REAL_HZ = 200.0
 """Status polls per real second at most (a fast clock must not flood the serial line)."""
@@ -46,6 +46,8 @@ class Acquisition:
         self.injector = devices.injector
         self.loadcell = devices.loadcell
         self.limit = ForceLimit(force_limit_n, self._hold, self.clock.now_ns)
+        self.lockup: LockupDetector | None = None
+        """While set (during an injection), fed with every force sample and status report."""
         self.status_rate_hz = status_rate_hz
         self.fault: RigError | None = None
         self.commanded_speed_m_s = 0.0
@@ -105,6 +107,9 @@ class Acquisition:
             if self._tare is not None:
                 self._tare.append(raw.copy())
         self.force_recent.append((int(batch.t_ns[-1]), float(batch.force_n.mean())))
+        lockup = self.lockup
+        if lockup is not None:
+            lockup.add_force(batch.t_ns, batch.force_n)
         self.samples += len(batch.seq)
         self.writer.force(batch.t_ns, batch.seq.astype(np.uint32), batch.counts, batch.force_n)
 
@@ -149,9 +154,11 @@ class Acquisition:
             self.round_trips_ns.append(st.round_trip_ns)
             slave, master = self.injector.positions_m(st)
             speed = self.commanded_speed_m_s if st.state.startswith(("Run", "Jog")) else 0.0
-            self.writer.injector(
-                st.t_ns, speed, slave, master, st.state, self.injector.injected_length_m(st)
-            )
+            length = self.injector.injected_length_m(st)
+            self.writer.injector(st.t_ns, speed, slave, master, st.state, length)
+            lockup = self.lockup
+            if lockup is not None:
+                lockup.add_position(st.t_ns, length)
             next_t += interval_real
             delay = next_t - time.monotonic()
             if delay > 0:

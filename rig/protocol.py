@@ -323,6 +323,7 @@ class ProtocolRun:
         from rig.safety import LockupDetector
 
         lock = LockupDetector(p.lockup_slope_n_per_m, p.lockup_window_m, p.lockup_min_force_n)
+        acq.lockup = lock
         self.event("inject_start", f"inject {target:g} m at {speed:g} m/s", speed)
         acq.commanded_speed_m_s = speed
         inj.move(target, speed)
@@ -336,14 +337,14 @@ class ProtocolRun:
             force = acq.force_n()
             if force is not None:
                 max_force = max(max_force, force)
-                if lock.add(length, force):
+                if lock.poll():
                     inj.stop()
                     reason = "lockup"
                     self.event(
                         "lockup",
-                        f"force rising {lock.slope_at_detection:.3g} N/m over the last "
-                        f"{p.lockup_window_m:g} m of injection",
-                        length,
+                        f"force rising {lock.slope_at_detection:.3g} N/m over "
+                        f"{p.lockup_window_m:g} m of injection from {lock.detected_at_m:.4f} m",
+                        lock.detected_at_m or length,
                     )
                     break
             moving_seen = moving_seen or st.state == "Run"
@@ -352,6 +353,7 @@ class ProtocolRun:
                 break
             self.clock.sleep(self.POLL_S)
         acq.commanded_speed_m_s = 0.0
+        acq.lockup = None
         st = self._status()
         length = inj.injected_length_m(st)
         self._withdraw(length)

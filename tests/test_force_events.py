@@ -8,12 +8,10 @@ from analysis.force_events import (
     force_at,
     force_curve,
     friction_coefficient,
-    injected_length_at,
-    lockup_from_force,
-    lockup_from_tip,
     tare,
 )
 from sim import theory
+from sim.events import lockup_onset, lockup_slope_n_per_m, tip_stop_length
 from sim.presets import DEFAULT
 
 V = 0.1
@@ -68,7 +66,8 @@ def test_P_h_over_the_2cm_window():
 def test_lockup_from_force_runs_away_before_eq9():
     p, t_ns, force, inj_t, inj_l = synthetic_run()
     curve = force_curve(t_ns, force, inj_t, inj_l, tare_n=tare(t_ns, force, 0, int(5e9)))
-    l_l = lockup_from_force(curve, p["mu"] * p["w"], after_m=p["l_h"])
+    slope = lockup_slope_n_per_m(p["mu"], p["w"])
+    l_l = lockup_onset(curve.l_m, curve.P_n, slope, after_m=p["l_h"])
     assert l_l is not None
     # a slope of 40 mu w is reached at P = sqrt(40) sqrt(4 EI w / dr), between l_h and l_l
     assert p["l_h"] < l_l < p["l_l"]
@@ -77,18 +76,21 @@ def test_lockup_from_force_runs_away_before_eq9():
     from analysis.force_events import ForceCurve
 
     short = ForceCurve(straight.l_m[cut], straight.P_n[cut], straight.P_std_n[cut], 0.0)
-    assert lockup_from_force(short, p["mu"] * p["w"]) is None
+    assert lockup_onset(short.l_m, short.P_n, slope) is None
 
 
-def test_lockup_from_tip():
+def test_tip_stop():
     l = np.linspace(0, 1, 1001)
     tip = np.where(l < 0.8, l, 0.8 + 0.01 * (l - 0.8))
-    assert lockup_from_tip(l, tip) == pytest.approx(0.8, abs=3e-3)
-    assert lockup_from_tip(l, l) is None
+    assert tip_stop_length(l, tip) == pytest.approx(0.8, abs=3e-3)
+    shuffled = np.random.default_rng(0).permutation(l.size)  # any order of samples
+    assert tip_stop_length(l[shuffled], tip[shuffled]) == pytest.approx(0.8, abs=3e-3)
+    assert tip_stop_length(l, tip, after_m=0.9) == pytest.approx(0.9, abs=3e-3)  # only after
+    assert tip_stop_length(l, l) is None
 
 
 def test_errors():
     with pytest.raises(AnalysisError, match="fewer than 2 states"):
-        injected_length_at(np.arange(3), np.array([0]), np.array([0.0]))
+        force_curve(np.arange(3), np.zeros(3), np.array([0]), np.array([0.0]))
     with pytest.raises(AnalysisError, match="holds no force sample"):
         tare(np.arange(10), np.zeros(10), 100, 200)

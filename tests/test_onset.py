@@ -7,16 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis import pipeline
 from analysis.errors import AnalysisError
-from analysis.onset import (
-    FOUND,
-    NOT_REACHED,
-    UNDETERMINABLE,
-    detect_helical_onset,
-    onset_from_recording,
-)
+from analysis.onset import detect_helical_onset
+from analysis.pipeline import InjectedLength, list_runs, video_onset
 from analysis.tracking import Tracker
 from sim.camera import CameraModel, decode_jpeg, encode_jpeg, render_background, render_frame
+from sim.events import Status
 from sim.presets import DEFAULT
 from sim.recording import RecordingWriter
 from sim.recording.metadata import case_record
@@ -88,7 +85,7 @@ def test_snap_to_the_top_is_found_at_the_right_frame():
     times = frame_times(amplitudes.size)
     tracker, profiles = track(CAM, amplitudes)
     onset = detect_helical_onset(profiles, times, length_at(times), camera=tracker.camera)
-    assert onset.status == FOUND and onset.found
+    assert onset.status == Status.FOUND and onset.found
     truth, threshold = true_signal(CAM, amplitudes)
     first_true = int(np.argmax(truth >= threshold))
     assert onset.frame_index == first_true
@@ -125,7 +122,7 @@ def test_a_rod_that_never_reaches_the_top():
     times = frame_times(amplitudes.size)
     _, profiles = track(CAM, amplitudes)
     onset = detect_helical_onset(profiles, times, length_at(times))
-    assert onset.status == NOT_REACHED and not onset.found
+    assert onset.status == Status.NOT_REACHED and not onset.found
     assert onset.t_ns is None and onset.injected_length_m is None
     assert np.nanmax(onset.signal) < 0.8
 
@@ -137,7 +134,7 @@ def test_a_single_frame_at_the_top_does_not_count():
     onset = detect_helical_onset(profiles, times, length_at(times), persistence_frames=3)
     assert onset.found and onset.frame_index == 10
     single = detect_helical_onset(profiles[:10], times[:10], persistence_frames=2)
-    assert single.status == NOT_REACHED
+    assert single.status == Status.NOT_REACHED
 
 
 def test_top_view_reports_that_the_onset_cannot_be_determined():
@@ -145,7 +142,7 @@ def test_top_view_reports_that_the_onset_cannot_be_determined():
     amplitudes = np.concatenate([np.zeros(4), np.full(4, math.pi)])
     _, profiles = track(cam, amplitudes)
     onset = detect_helical_onset(profiles, frame_times(amplitudes.size))
-    assert onset.status == UNDETERMINABLE and not onset.found
+    assert onset.status == Status.UNDETERMINABLE and not onset.found
     assert "theta from pi - theta" in onset.reason
     assert onset.t_ns is None and onset.injected_length_m is None and onset.frame_index is None
 
@@ -169,8 +166,8 @@ def test_bad_inputs_fail_in_one_line():
 
 
 def test_onset_from_a_recording(tmp_path):
-    """The same functions on a recording: background before inject_start, length
-    from the injector's logged position."""
+    """The analysis's one video path (`pipeline.video_onset`) on a recording: background
+    before inject_start, length from the injector's logged position."""
     amplitudes = np.concatenate([np.zeros(6), np.linspace(0, math.pi, 12), np.full(4, math.pi)])
     bgs, frames = film(CAM, amplitudes, seed=4)
     t_bg = 1_000_000_000 + np.arange(len(bgs)) * int(PERIOD_NS)
@@ -179,6 +176,7 @@ def test_onset_from_a_recording(tmp_path):
     metadata = {"case": case_record(DEFAULT), "camera": CAM.to_metadata()}
     path = tmp_path / "run.mcap"
     with RecordingWriter(path, metadata) as w:
+        w.event(int(t_bg[0]), "run_start")
         for i, (t, img) in enumerate(zip(t_bg, bgs)):
             w.frame(int(t), encode_jpeg(img, 95), i)
         w.event(t_inject, "inject_start")
@@ -190,16 +188,19 @@ def test_onset_from_a_recording(tmp_path):
     from sim.recording import RecordingReader
 
     reader = RecordingReader(path)
-    onset, calibration = onset_from_recording(reader)
-    assert calibration.x_reference == "injector_edge"
-    assert calibration.camera.axis_row == pytest.approx(126.7, abs=0.05)
-    assert onset.found
+    (run,) = list_runs(reader)
+    onset = video_onset(reader, run, DEFAULT, InjectedLength.of(reader))
+    assert onset.camera.axis_row == pytest.approx(126.7, abs=0.05)
+    assert onset.status == Status.FOUND and onset.frames_tracked == amplitudes.size
     _, profiles = track(CAM, amplitudes, seed=4)
-    direct = detect_helical_onset(profiles, times)
-    assert onset.frame_index == direct.frame_index + len(bgs)  # all frames are counted
+    rest = detect_helical_onset(profiles, times).rest_offset_px
+    # "at the top" as the engine has it: above top_height_fraction of the mirror image
+    tolerance = (1 - DEFAULT.numerics.top_height_fraction) * rest
+    direct = detect_helical_onset(profiles, times, tolerance_px=tolerance)
+    assert onset.frame_index == direct.frame_index  # counted from the start of injection
     assert abs(onset.t_ns - direct.t_ns) < 0.05 * PERIOD_NS
     expected = SPEED * (onset.t_ns - t_inject) * 1e-9
-    assert onset.injected_length_m == pytest.approx(expected, abs=1e-6)
+    assert onset.l_m == pytest.approx(expected, abs=1e-6)
 
 
 SAMPLE = Path(__file__).resolve().parents[1] / "recordings" / "sample-sim-D12.mcap"
@@ -211,8 +212,8 @@ def test_onset_on_the_sample_simulated_recording():
     from sim.recording import RecordingReader
 
     reader = RecordingReader(SAMPLE)
-    onset, calibration = onset_from_recording(reader)
-    assert onset.found
+    (run,) = list_runs(reader)
+    onset = video_onset(reader, run, pipeline.case_of(reader), InjectedLength.of(reader))
+    assert onset.status == Status.FOUND
     l_h_engine = float(reader.metadata["run"]["l_h_m"])
-    assert onset.injected_length_m == pytest.approx(l_h_engine, abs=0.01)
-    assert calibration.x_reference == "injector_edge"
+    assert onset.l_m == pytest.approx(l_h_engine, abs=0.01)

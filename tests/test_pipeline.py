@@ -23,6 +23,7 @@ from analysis import pipeline
 from analysis.errors import AnalysisError
 from sim import theory
 from sim.camera import CameraModel, encode_jpeg, render_frame
+from sim.events import Status
 from sim.model import FRAME_RATE_HZ, Case
 from sim.presets import paper_case
 from sim.recording import RecordingReader, RecordingWriter
@@ -213,7 +214,7 @@ def test_force_events_of_a_rig_recording(side):
 def test_helical_initiation_from_video_and_shapes(side):
     path, truth = side
     a = pipeline.analyse(path, keep_profiles=True)
-    assert a.video.status == pipeline.VIDEO_DETECTED, a.video.status
+    assert a.video.status == Status.FOUND, a.video.status
     assert a.l_h_source == "video"
     assert a.video.l_m == pytest.approx(L_H_TRUE, abs=frame_length())
     assert a.video.tracked_rows_px.shape == (a.video.frames_tracked, 640)
@@ -235,7 +236,7 @@ def test_summary_and_table(side):
     a = pipeline.analyse(path, video=False)
     s = a.summary()
     assert set(s) >= {"video", "force", "shapes", "events", "theory"}
-    assert s["video"]["status"] == pipeline.VIDEO_NO_FRAMES
+    assert s["video"]["status"] == Status.NO_FRAMES
     assert s["force"]["l_h_source"] == "shapes"
     assert s["theory"]["l_h"] == pytest.approx(a.theory["l_h"])
     table = a.table(extra={"simulation": {"l_h": 0.71, "P_h": 0.04}})
@@ -252,7 +253,7 @@ def test_top_view_cannot_tell_the_onset(tmp_path):
     make_recording(path, view="top", shapes=False, l_end_m=0.74)
     a = pipeline.analyse(path)
     assert not a.video.determinable
-    assert a.video.status.startswith(pipeline.VIDEO_UNDETERMINABLE)
+    assert a.video.status == Status.UNDETERMINABLE and "theta from pi - theta" in a.video.reason
     assert a.video.l_m is None and a.summary()["video"]["l_h"] is None
     # Without shapes or a recorded event there is no l_h, hence no P_h: never a guess.
     assert a.l_h_m is None and a.P_h_n is None
@@ -263,7 +264,7 @@ def test_video_without_camera_metadata_calibrates_on_the_frames(tmp_path):
     path = tmp_path / "nocam.mcap"
     make_recording(path, shapes=False, l_end_m=0.74, camera_metadata=False)
     a = pipeline.analyse(path)
-    assert a.video.status == pipeline.VIDEO_DETECTED, a.video.status
+    assert a.video.status == Status.FOUND, a.video.status
     assert a.video.camera.width_px == 640
     assert a.video.l_m == pytest.approx(L_H_TRUE, abs=frame_length())
 

@@ -13,11 +13,11 @@ from rerun.chunk import RrdReader
 from test_pipeline import L_H_TRUE, make_recording
 from test_replay import rrd_contents, temporal_rows
 
-from analysis import pipeline
 from analysis import review as rv
 from analysis.errors import AnalysisError
 from sim import theory
 from sim.cli import main
+from sim.events import Status
 from sim.model import FRAME_RATE_HZ
 from sim.presets import paper_case
 from sim.recording import RecordingReader
@@ -103,7 +103,7 @@ def test_review_of_a_simulator_run_finds_its_l_h_within_a_frame(tmp_path):
     review = rv.build_review(path, tmp_path / "sim.rrd", simulate=True)
     a = review.analysis
     assert a.source == "simulation"
-    assert a.video.status == pipeline.VIDEO_DETECTED, a.video.status
+    assert a.video.status == Status.FOUND, a.video.status
     one_frame = case.injection.speed_m_s / FRAME_RATE_HZ
     assert abs(a.video.l_m - result.events.l_h_m) <= one_frame
     assert abs(a.shapes.l_h_m - result.events.l_h_m) <= one_frame

@@ -54,8 +54,9 @@ def emulated():
 
 
 def test_whole_protocol_records_every_channel(emulated, tmp_path):
-    # at 4x: a lag of the host's polling grows with the speed-up, in injected length too
-    config, emu = emulated({"protocol.runs": 2, "case.injection.target_length_m": 1.2}, speedup=4.0)
+    # at 10x: the live lock-up rule places each force sample by its own stamp, so the
+    # status polling rate and the delivery lag (both in rig time) do not matter
+    config, emu = emulated({"protocol.runs": 2, "case.injection.target_length_m": 1.2})
     op = ScriptedOperator()
     op.add_note("chalk looks uneven near the injector")
     proto = ProtocolRun(config, emu.devices, op, tmp_path / "test.mcap")
@@ -65,7 +66,7 @@ def test_whole_protocol_records_every_channel(emulated, tmp_path):
     assert [o.stop_reason for o in result.runs] == ["lockup", "lockup"]
     for o in result.runs:
         assert o.tare_n == pytest.approx(0.15, abs=0.005)  # the emulated slack-loop tension
-        # The closed form locks up at 0.973 m; the slope criterion fires before it.
+        # The closed form locks up at 0.973 m; the rise to 40 mu w begins before it.
         assert 0.8 < o.lockup_length_m < 0.98
 
     r = RecordingReader(result.path)

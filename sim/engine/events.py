@@ -2,7 +2,9 @@
 
 Helical initiation itself is detected inside the kernel (the first step at
 which a free node rises above ``numerics.top_height_fraction * dr``); these
-functions turn the 1 kHz arrays and snapshots into the paper's quantities.
+functions turn the 1 kHz arrays and snapshots into the paper's quantities. The
+rules shared with the rig and the analysis (P_h window, tip stop) are defined in
+`sim.events` and imported here.
 """
 
 from __future__ import annotations
@@ -12,49 +14,13 @@ import math
 import numpy as np
 
 from sim.engine.kernels import min_self_distance
-
-P_H_HALF_WINDOW_M = 0.02
-"""P_h is the mean force over |l - l_h| < 2 cm (section 5.2)."""
-
-TIP_STOP_WINDOW_M = 0.03
-TIP_STOP_FRACTION = 0.05
-"""Tip stop: the tip advanced less than 5 % of the last 3 cm injected."""
-
-
-def force_window(
-    length_m: np.ndarray, force_n: np.ndarray, centre_m: float, half_m: float = P_H_HALF_WINDOW_M
-) -> tuple[float | None, float | None, float]:
-    """Mean and standard deviation of the force over |l - centre| < half, and the
-    fraction of the window the data cover (1.0 when the run went past it)."""
-    sel = np.abs(length_m - centre_m) < half_m
-    if not sel.any():
-        return None, None, 0.0
-    covered = (
-        min(float(length_m[sel].max()), centre_m + half_m)
-        - max(float(length_m[sel].min()), centre_m - half_m)
-    ) / (2 * half_m)
-    return float(force_n[sel].mean()), float(force_n[sel].std()), min(1.0, covered)
-
-
-def tip_stop_length(
-    length_m: np.ndarray,
-    tip_x_m: np.ndarray,
-    after_m: float,
-    window_m: float = TIP_STOP_WINDOW_M,
-    fraction: float = TIP_STOP_FRACTION,
-) -> float | None:
-    """The first injected length l > `after_m` at which the tip advanced less
-    than `fraction` * `window_m` while the last `window_m` were injected; the
-    start of that window is returned (the moment the tip stopped)."""
-    if length_m.size < 2:
-        return None
-    start = np.searchsorted(length_m, length_m - window_m)
-    ok = (length_m - window_m >= length_m[0]) & (length_m - window_m > after_m)
-    adv = tip_x_m - tip_x_m[start]
-    hit = np.nonzero(ok & (adv < fraction * window_m))[0]
-    if hit.size == 0:
-        return None
-    return float(length_m[hit[0]] - window_m)
+from sim.events import (  # noqa: F401  (the engine's events, defined once in sim.events)
+    P_H_HALF_WINDOW_M,
+    TIP_STOP_FRACTION,
+    TIP_STOP_WINDOW_M,
+    force_window,
+    tip_stop_length,
+)
 
 
 def self_contact_gap_elements(rod_diameter_m: float, dr_m: float, element_length_m: float) -> int:

@@ -252,11 +252,11 @@ class RecordingReader:
         series = self.injector()
         if len(series):
             return series.injected_length_at(t_ns)
+        from sim.events import length_at
+
         snaps = [(s.t_ns, s.injected_length_m) for s in self.rods()]
-        if not snaps:
-            return np.full(np.shape(t_ns), np.nan)
-        ts, ls = np.array(snaps, dtype=np.float64).T
-        return np.interp(np.asarray(t_ns, dtype=np.float64), ts, ls)
+        ts, ls = np.array(snaps, dtype=np.float64).reshape(-1, 2).T
+        return length_at(t_ns, ts, ls)
 
     def frames(
         self, t0_ns: int | None = None, t1_ns: int | None = None, decode: bool = True

@@ -54,14 +54,11 @@ class InjectorSeries:
         return int(self.t_ns.size)
 
     def injected_length_at(self, t_ns: np.ndarray) -> np.ndarray:
-        """Injected length linearly interpolated at `t_ns` (held constant outside)."""
-        if self.t_ns.size == 0:
-            return np.full(np.shape(t_ns), np.nan)
-        return np.interp(
-            np.asarray(t_ns, dtype=np.float64),
-            self.t_ns.astype(np.float64),
-            self.injected_length_m,
-        )
+        """Injected length linearly interpolated at `t_ns` (held constant outside;
+        `sim.events.length_at`)."""
+        from sim.events import length_at
+
+        return length_at(t_ns, self.t_ns, self.injected_length_m)
 
 
 @dataclass(frozen=True)

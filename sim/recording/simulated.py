@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from sim.engine.result import Events, SimResult
+from sim.events import length_at, time_at_length
 from sim.recording import channels as ch
 from sim.recording.files import Overwrite
 from sim.recording.metadata import case_record, run_record, to_text
@@ -63,9 +64,8 @@ def visible_nodes(centreline_m: np.ndarray) -> np.ndarray | None:
 
 
 def _length_to_time(result: SimResult, length_m: float) -> float:
-    """The first time the injected length reached `length_m` (it never decreases)."""
-    lengths = np.maximum.accumulate(np.asarray(result.injected_length_m, dtype=np.float64))
-    return float(np.interp(length_m, lengths, result.t_s))
+    """The first time the injected length reached `length_m` (`sim.events.time_at_length`)."""
+    return float(time_at_length(length_m, result.t_s, result.injected_length_m))
 
 
 def _events(result: SimResult) -> list[tuple[int, str, str, float]]:
@@ -125,7 +125,7 @@ def write_simulation(
     if t1_s - t_inj_s[-1] > 1e-6:  # the final "Idle" report at the end of the run
         t_inj_s = np.append(t_inj_s, t1_s)
     n_inj = t_inj_s.size
-    l_inj = np.interp(t_inj_s, result.t_s, result.injected_length_m)
+    l_inj = length_at(t_inj_s, result.t_s, result.injected_length_m)
     t_inj = to_ns(t_inj_s)
 
     t_snap = to_ns(result.snapshot_t_s)

@@ -24,6 +24,7 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
     from sim import __version__
     from sim.column import onset_delay
     from sim.engine import simulate
+    from sim.events import P_H_HALF_WINDOW_M
     from sim.theory import predict
 
     case = sc.case
@@ -43,7 +44,9 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         # "helical": stop 2 cm after l_h, enough for the P_h window of section 5.2
-        result = simulate(case, stop_after_helical_m=0.02 if sc.stop == "helical" else None)
+        result = simulate(
+            case, stop_after_helical_m=P_H_HALF_WINDOW_M if sc.stop == "helical" else None
+        )
     except LockupError as exc:
         row["error"] = str(exc)
         row["wall_time_s"] = time.perf_counter() - t0
