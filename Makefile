@@ -17,9 +17,9 @@ demo: $(STAMP)
 	$(BIN)/lockup demo
 
 lint: $(STAMP)
-	$(BIN)/ruff check sim rig analysis tests benchmarks
-	$(BIN)/ruff format --check sim rig analysis tests benchmarks
-	$(BIN)/mypy sim rig analysis
+	$(BIN)/ruff check sim rig analysis twin tests benchmarks
+	$(BIN)/ruff format --check sim rig analysis twin tests benchmarks
+	$(BIN)/mypy sim rig analysis twin
 	$(BIN)/lint-imports
 
 # Debian packages some tests need (genuine GRBL behind socat, the DAQ firmware in simavr,

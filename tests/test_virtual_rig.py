@@ -7,12 +7,12 @@ import pytest
 from analysis.force_events import force_curve
 from analysis.tracking import Tracker
 from rig.clock import Clock
-from rig.demo import demo_config
 from rig.protocol import ScriptedOperator, run_test
 from rig.virtual import SimulationPhysics, camera_for, open_virtual_devices, simulate_for
 from sim.model import FRAME_RATE_HZ
 from sim.recording import RecordingReader
 from sim.recording.simulated import visible_nodes
+from twin.demo import demo_config
 
 
 @pytest.fixture(scope="module")
