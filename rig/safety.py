@@ -130,13 +130,15 @@ class LockupDetector:
                 k = int(np.searchsorted(t, last, side="right"))
                 ready.append((t[:k], f[:k]))
                 self._force[0] = (t[k:], f[k:])
-            # keep the last two reports: the next samples are placed after them
             times = np.array(self._state_t, dtype=np.int64)
             lengths = np.array(self._state_l)
-            del self._state_t[:-2], self._state_l[:-2]
-        if not ready:
-            return False
-        t_all = np.concatenate([t for t, _ in ready])
+            if not ready:
+                return False
+            t_all = np.concatenate([t for t, _ in ready])
+            # Later samples come after these (stamps increase): keep the reports from
+            # the last one before the newest sample placed, however late a batch arrives.
+            keep = max(0, int(np.searchsorted(times, t_all[-1], side="right")) - 1)
+            del self._state_t[:keep], self._state_l[:keep]
         f_all = np.concatenate([f for _, f in ready])
         onset = self._watch.add(length_at(t_all, times, lengths), f_all)
         if onset is None:

@@ -194,23 +194,32 @@ def test_the_live_watch_finds_what_the_batch_rule_finds(seed):
 
 def test_the_rigs_live_stop_uses_the_stamps_not_the_arrival_order():
     """The cause of the old flaky live stop: at 10x the injector's status reports came
-    10 mm apart and the force batches up to 20 ms (rig time) apart from them. Placing
-    each sample at its own stamp makes the live stop what the analysis finds."""
+    10 mm apart and the force batches up to 70 ms (rig time) late. Placing each sample
+    at its own stamp makes the live stop what the rule finds in the recorded data."""
     from rig.safety import LockupDetector
 
     p, t_ns, length, force = _closed_form_samples(rate_hz=1000, v=0.2)
     slope = ev.lockup_slope_n_per_m(p["mu"], p["w"])
     batch = ev.lockup_onset(*_bin(length, force), slope, min_force_n=0.1)
-    det = LockupDetector(slope, ev.LOCKUP_SPAN_M, 0.1)
     rng = np.random.default_rng(3)
-    status_every = 50  # ms of rig time between reports: 10 mm at 0.2 m/s
-    next_status, i = 0, 0
-    while i < t_ns.size and not det.poll():
-        k = int(rng.integers(1, 60))  # DAQ batches of 1-60 samples, at random moments
-        det.add_force(t_ns[i : i + k], force[i : i + k])
+    arrivals = []  # (arrival ns, order, kind, payload)
+    i = previous = 0
+    while i < t_ns.size:  # DAQ batches of 1-60 samples, 0-150 ms late, in order (one wire)
+        k = int(rng.integers(1, 60))
+        sampled = int(t_ns[min(i + k, t_ns.size) - 1])
+        previous = max(previous, sampled + int(rng.uniform(0, 150e6)))
+        arrivals.append((previous, len(arrivals), "force", (i, k)))
         i += k
-        while next_status < min(i + int(rng.integers(-20, 20)), t_ns.size):
-            det.add_position(int(t_ns[next_status]), float(length[next_status]))
-            next_status += status_every
+    for j in range(0, t_ns.size, 50):  # status reports every 50 ms: 10 mm at 0.2 m/s
+        arrivals.append((int(t_ns[j]) + int(rng.uniform(0, 5e6)), len(arrivals), "state", j))
+    det = LockupDetector(slope, ev.LOCKUP_SPAN_M, 0.1)
+    for _, _, kind, what in sorted(arrivals):
+        if kind == "force":
+            i, k = what
+            det.add_force(t_ns[i : i + k], force[i : i + k])
+        else:
+            det.add_position(int(t_ns[what]), float(length[what]))
+            if det.poll():
+                break
     assert det.detected_at_m is not None
     assert det.detected_at_m == pytest.approx(batch, abs=ev.BIN_M)

@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from rig.camera import CameraThread, FrameDropDetector, OpenCvCamera, parse_source
 from rig.clock import Clock
@@ -37,9 +38,9 @@ def test_emulated_camera_drops_are_seen_through_the_camera_thread():
     thread = CameraThread(cam, FRAME_RATE_HZ, lambda f, jpeg: got.append((f, jpeg)))
     cam.drop(3)  # the first three frames never arrive
     thread.start()
-    clock.sleep(0.5)
+    wait_until(lambda: len(got) >= 10, what="10 frames")
     cam.drop(2)
-    clock.sleep(0.5)
+    wait_until(lambda: len(got) >= 20, what="10 more frames")
     cam.close()
     thread.stop()
     assert thread.error is None

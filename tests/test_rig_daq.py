@@ -1,10 +1,9 @@
 """The load-cell DAQ: frame codec bytes, resynchronisation, drops, the clock fit, and
 the real driver against the DAQ emulator on a pty with each fault injected."""
 
-import time
-
 import numpy as np
 import pytest
+from waiting import FakeClock, ScriptedPort, wait_until
 
 from rig.clock import Clock
 from rig.config import LoadCellCalibration
@@ -111,7 +110,128 @@ def test_version_line_parsing_and_refusals():
         parse_version_line("Grbl 1.1h ['$' for help]")
 
 
-# -- the driver against the emulator ---------------------------------------------------------
+# -- the driver on scripted bytes (no thread, no pty, the test's clock) -----------------------
+
+VERSION = b"LCDAQ 1 fw=1.0.2 rate_hz=1000 bits=24 id=LC-0007\n"
+T0_NS = 5_000_000_000
+
+
+def _stream(n, counts=5100, *, fault=None):
+    """Frames 0..n-1 as the DAQ sends them, with one fault from sample 150 on:
+    (bytes of every frame, the sequence numbers sent)."""
+    frames, sent = [], []
+    for seq in range(n):
+        frame = encode_sample(seq, counts)
+        if fault == "drop" and 150 <= seq < 155:
+            frames.append(b"")
+            continue
+        if fault == "corrupt" and 150 <= seq < 153:
+            frame = frame[:-1] + bytes([frame[-1] ^ 0x5A])
+        if fault == "garbage" and seq == 150:
+            frame = b"\xa5\x5a\x01" + bytes(range(20)) + frame
+        if fault == "duplicate" and 150 <= seq < 154:
+            frame = frame + frame
+        frames.append(frame)
+        sent.append(seq)
+    return frames, sent
+
+
+def _chunks(frames, rng, *, burst=1, latency_ns=50_000.0, period_ns=1e6):
+    """Deliver the frames `burst` at a time, each read arriving when its last sample was
+    taken plus a random latency, cut at random byte positions within a read."""
+    out = []
+    for i in range(0, len(frames), burst):
+        data = b"".join(frames[i : i + burst])
+        arrival = int(
+            T0_NS + (i + burst - 1) * period_ns + latency_ns + rng.exponential(latency_ns)
+        )
+        cut = int(rng.integers(0, len(data) + 1)) if len(data) > 1 else 0
+        out += [(arrival, data[:cut]), (arrival + 1000, data[cut:])]
+    return [(t, d) for t, d in out if d]
+
+
+def _scripted(chunks):
+    clock = FakeClock(T0_NS - 1_000_000)
+    daq = None
+
+    def end():
+        assert daq is not None
+        daq._running.clear()
+
+    port = ScriptedPort(clock, chunks, replies={b"V\n": VERSION}, start_line=b"S\n", on_end=end)
+    daq = DaqLoadCell(port, clock, CAL, stall_timeout_s=0.3)
+    return daq, port
+
+
+def _run(daq):
+    """Handshake, start, read the whole script in this thread, stop."""
+    batches, errors = [], []
+    daq.handshake()
+    daq._running.set()
+    daq._command("S")
+    daq._read_loop(batches.append, errors.append)
+    daq.stop()
+    return batches, errors
+
+
+def test_handshake_and_stream_bytes():
+    rng = np.random.default_rng(0)
+    frames, _ = _stream(300)
+    daq, port = _scripted(_chunks(frames, rng))
+    batches, errors = _run(daq)
+    assert port.written == [b"X\n", b"V\n", b"S\n", b"X\n"]
+    assert daq.info is not None and daq.info.device_id == "LC-0007"
+    seq, force, _ = _samples(batches)
+    assert seq.tolist() == list(range(300))
+    assert force == pytest.approx(0.51)  # 5100 counts at 1e-4 N per count
+    assert not errors
+
+
+def test_refuses_wrong_rate():
+    daq, _ = _scripted([])
+    daq.rate_hz = 500.0
+    with pytest.raises(DeviceError, match="1000 Hz; loadcell.rate_hz = 500"):
+        daq.handshake()
+
+
+@pytest.mark.parametrize(
+    ("fault", "check"),
+    [
+        ("garbage", lambda st: st["garbage_bytes"] >= 20 and st["dropped"] == 0),
+        ("corrupt", lambda st: st["crc_errors"] >= 3 and st["dropped"] == 3),
+        ("drop", lambda st: st["dropped"] == 5 and st["crc_errors"] == 0),
+        ("duplicate", lambda st: st["duplicates"] == 4 and st["dropped"] == 0),
+    ],
+)
+def test_stream_faults_are_detected_and_survived(fault, check):
+    frames, sent = _stream(400, fault=fault)
+    daq, _ = _scripted(_chunks(frames, np.random.default_rng(1)))
+    batches, errors = _run(daq)
+    assert not errors
+    st = daq.stats()
+    assert check(st), st
+    seq, force, t = _samples(batches)
+    assert np.all(np.diff(seq) > 0) and np.all(np.diff(t) > 0)
+    assert set(seq.tolist()) <= set(sent) and seq[-1] == 399
+    assert np.all(force == pytest.approx(0.51))  # no corrupted value got through
+
+
+def test_bursts_keep_the_true_sample_spacing():
+    """Reads of 25 samples at once (a USB adapter's latency timer) with a random delay:
+    the stamps still fall within 1 ms of when each sample was taken."""
+    frames, _ = _stream(3500)
+    chunks = _chunks(frames, np.random.default_rng(2), burst=25, latency_ns=2e5)
+    daq, _ = _scripted(chunks)
+    batches, _ = _run(daq)
+    seq, _, t = _samples(batches)
+    assert len(batches) < len(seq) / 10  # they did arrive in bursts
+    late = seq > 2000  # once the fit has two seconds of points
+    assert np.median(np.diff(t[late])) == pytest.approx(1e6, rel=1e-3)
+    err = t[late] - (T0_NS + seq[late] * 1e6)
+    assert np.abs(err).max() < 1e6
+
+
+# -- the driver against the emulator on a pty ------------------------------------------------
 
 
 @pytest.fixture
@@ -140,78 +260,27 @@ def _samples(batches):
     )
 
 
-def test_handshake_bytes_and_start(rig):
+def test_the_driver_streams_from_the_emulator(rig):
     daq, emu = rig
     info = daq.handshake()
     assert info.protocol == 1 and info.rate_hz == 1000
     batches, errors = _collect(daq)
-    time.sleep(0.3)
+    wait_until(lambda: sum(len(b.seq) for b in batches) >= 50, what="50 samples")
     daq.stop()
-    time.sleep(0.05)
+    wait_until(lambda: len(emu.commands) >= 4, what="the stop command")
     assert [c for _, c in emu.commands] == ["X", "V", "S", "X"]
-    seq, force, _ = _samples(batches)
-    assert seq[0] == 0 and np.all(np.diff(seq) == 1)
+    seq, force, t = _samples(batches)
+    assert seq[0] == 0 and np.all(np.diff(seq) == 1) and np.all(np.diff(t) > 0)
     assert force == pytest.approx(0.5 + 100 * 1e-4)  # 0.5 N plus the 100-count zero offset
     assert not errors
-
-
-def test_refuses_wrong_rate(rig):
-    daq, _ = rig
-    daq.rate_hz = 500.0
-    with pytest.raises(DeviceError, match="1000 Hz; loadcell.rate_hz = 500"):
-        daq.handshake()
-
-
-@pytest.mark.parametrize(
-    ("fault", "check"),
-    [
-        ("garbage", lambda st: st["garbage_bytes"] >= 20 and st["dropped"] == 0),
-        ("corrupt", lambda st: st["crc_errors"] >= 3 and st["dropped"] == 3),
-        ("drop", lambda st: st["dropped"] == 5 and st["crc_errors"] == 0),
-        ("duplicate", lambda st: st["duplicates"] == 4 and st["dropped"] == 0),
-    ],
-)
-def test_stream_faults_are_detected_and_survived(rig, fault, check):
-    daq, emu = rig
-    batches, errors = _collect(daq)
-    time.sleep(0.15)
-    {
-        "garbage": lambda: emu.garbage(b"\xa5\x5a\x01" + bytes(range(20))),
-        "corrupt": lambda: emu.corrupt(3),
-        "drop": lambda: emu.drop(5),
-        "duplicate": lambda: emu.duplicate(4),
-    }[fault]()
-    time.sleep(0.2)
-    daq.stop()
-    assert not errors
-    st = daq.stats()
-    assert check(st), st
-    seq, force, t = _samples(batches)
-    assert np.all(np.diff(seq) > 0) and np.all(np.diff(t) > 0)
-    assert np.all(force == pytest.approx(0.51))  # no corrupted value got through
-
-
-def test_bursts_keep_the_true_sample_spacing(rig):
-    daq, emu = rig
-    emu.bursts(25)
-    batches, errors = _collect(daq)
-    time.sleep(3.0)
-    daq.stop()
-    seq, _, t = _samples(batches)
-    assert len(batches) < len(seq) / 10  # they did arrive in bursts
-    late = seq > 2000  # once the fit has two seconds of points
-    d = np.diff(t[late])
-    assert np.median(d) == pytest.approx(1e6, rel=1e-3)
-    err = t[late] - emu.sample_time_ns(seq[late])
-    assert np.abs(err).max() < 1e6  # within 1 ms of when the sample was taken
 
 
 def test_stalled_stream_is_a_lost_link(rig):
     daq, emu = rig
     batches, errors = _collect(daq)
-    time.sleep(0.1)
+    wait_until(lambda: batches, what="the first samples")
     emu.stall(2.0)
-    time.sleep(0.6)
+    wait_until(lambda: errors, what="the stall to be reported")
     assert len(errors) == 1 and isinstance(errors[0], LinkLost)
     assert "stalled" in str(errors[0]) and "stall_timeout_s = 0.3" in str(errors[0])
 
@@ -219,8 +288,8 @@ def test_stalled_stream_is_a_lost_link(rig):
 def test_unplugged_port_is_a_lost_link(rig):
     daq, emu = rig
     batches, errors = _collect(daq)
-    time.sleep(0.1)
+    wait_until(lambda: batches, what="the first samples")
     emu.unplug()
-    time.sleep(0.3)
+    wait_until(lambda: errors, what="the lost link to be reported")
     assert len(errors) == 1 and isinstance(errors[0], LinkLost)
     assert "link lost" in str(errors[0])

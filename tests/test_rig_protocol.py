@@ -6,11 +6,12 @@ it is about latency.
 """
 
 import _thread
+import contextlib
 import threading
-import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from rig.clock import Clock
 from rig.config import RigConfig
@@ -30,6 +31,24 @@ FAST = {
     "camera.width_px": 160,
     "camera.height_px": 48,
 }
+
+
+def when_injecting(emu, action, after_mm=10.0):
+    """Run `action` once the injector has moved `after_mm` (a thread that waits on the
+    emulated controller's motion, with a timeout; never a fixed delay)."""
+
+    def watch():
+        with contextlib.suppress(AssertionError):
+            wait_until(lambda: emu.grbl.axis_mm("Y") > after_mm, 30.0, "the injection")
+            action()
+
+    threading.Thread(target=watch, daemon=True, name="fault-injector").start()
+
+
+def assert_standing_still(emu):
+    """The controller plans no more motion: its position now and a second later agree."""
+    now = emu.grbl.clock.now_ns()
+    assert emu.grbl.position_at(now + 1_000_000_000).tolist() == emu.grbl.position_at(now).tolist()
 
 
 def _setup(overrides, speedup, physics=None):
@@ -68,6 +87,19 @@ def test_whole_protocol_records_every_channel(emulated, tmp_path):
         assert o.tare_n == pytest.approx(0.15, abs=0.005)  # the emulated slack-loop tension
         # The closed form locks up at 0.973 m; the rise to 40 mu w begins before it.
         assert 0.8 < o.lockup_length_m < 0.98
+
+    # The rule of the live stop applied to the recording (force binned by injected
+    # length, as the analysis does) finds the same onset from the recorded data.
+    from analysis.pipeline import analyse
+    from sim.events import lockup_onset
+
+    p = config.protocol
+    for i, o in enumerate(result.runs):
+        a = analyse(result.path, run=i, video=False)
+        assert a.recorded.l_l_m == pytest.approx(o.lockup_length_m)
+        again = lockup_onset(a.curve.l_m, a.curve.P_n, p.lockup_slope_n_per_m,
+                             span_m=p.lockup_window_m, min_force_n=p.lockup_min_force_n)  # fmt: skip
+        assert again == pytest.approx(o.lockup_length_m, abs=1e-3)
 
     r = RecordingReader(result.path)
     assert not (tmp_path / "test.mcap.part").exists()
@@ -180,11 +212,8 @@ def test_force_limit_holds_within_10_ms(emulated, tmp_path):
         f"the GRBL reading '!' ({(trip.hold_sent_ns - trip.arrival_ns) * 1e-6:.3f} ms in the host)"
     )
     assert hold_ns - sent_ns < 10e6
-    time.sleep(0.2)
-    assert emu.grbl.state in ("Idle", "Hold:0")
-    y = emu.grbl.axis_mm("Y")
-    time.sleep(0.1)
-    assert emu.grbl.axis_mm("Y") == y  # stopped
+    wait_until(lambda: emu.grbl.state in ("Idle", "Hold:0"), what="the controller to stop")
+    assert_standing_still(emu)
     r = RecordingReader(proto.path)
     (stop,) = [e for e in r.events() if e.kind == "safety_stop"]
     assert "beyond loadcell.force_limit_n" in stop.text
@@ -217,22 +246,13 @@ def test_faults_stop_the_motors_and_close_the_recording(emulated, tmp_path, faul
         "ctrl_c": _thread.interrupt_main,
     }[fault]
 
-    def when_injecting():
-        while emu.grbl.state != "Run":
-            time.sleep(0.005)
-        time.sleep(0.05)
-        action()
-
-    threading.Thread(target=when_injecting, daemon=True).start()
+    when_injecting(emu, action)
     proto = ProtocolRun(config, emu.devices, ScriptedOperator(), tmp_path / "t.mcap")
     with pytest.raises(SafetyStop, match=message) as info:
         proto.run()
     assert str(info.value).count("\n") == 0 and "recording closed" in str(info.value)
     if fault != "unplug_grbl":
-        time.sleep(0.1)
-        y = emu.grbl.axis_mm("Y")
-        time.sleep(0.1)
-        assert emu.grbl.axis_mm("Y") == y  # the motors stand still
+        assert_standing_still(emu)
         assert emu.grbl.first_rx_ns(b"!") is not None
     r = RecordingReader(proto.path)  # closed cleanly, readable
     stops = [e for e in r.events() if e.kind == "safety_stop"]
@@ -243,13 +263,8 @@ def test_faults_stop_the_motors_and_close_the_recording(emulated, tmp_path, faul
 def test_dropped_camera_frames_are_detected(emulated, tmp_path):
     config, emu = emulated({"protocol.runs": 1, "case.injection.target_length_m": 0.2})
 
-    def drop_some(step):
-        if step == MANUAL_STEPS[-1]:
-            threading.Timer(0.2, emu.camera.drop, args=(4,)).start()
-
-    result = ProtocolRun(
-        config, emu.devices, ScriptedOperator(on_prompt=drop_some), tmp_path / "t.mcap"
-    ).run()
+    when_injecting(emu, lambda: emu.camera.drop(4))
+    result = ProtocolRun(config, emu.devices, ScriptedOperator(), tmp_path / "t.mcap").run()
     assert result.sync["camera_dropped"] == "4"
     frames = list(RecordingReader(result.path).frames(decode=False))
     seq = np.array([f.sequence for f in frames])
