@@ -67,7 +67,22 @@ class InjectorConfig(Section):
     max_speed_m_s: float = num(
         RIG_MAX_SPEED_M_S, "per-axis max rate ($110..)", lo=0, hi=RIG_MAX_SPEED_M_S, lo_open=True
     )
-    acceleration_m_s2: float = num(0.5, "per-axis acceleration ($120..)", lo=0, hi=50, lo_open=True)
+    acceleration_m_s2: float = num(
+        2.0,
+        "per-axis acceleration ($120..); the stopping distance v^2/2a must fit the stream window",
+        lo=0,
+        hi=50,
+        lo_open=True,
+    )
+    stream_window_m: float = num(
+        0.02,
+        "most motion queued in GRBL at once: what still runs if the host dies",
+        lo=1e-3,
+        hi=0.1,
+    )
+    stream_segment_m: float = num(
+        0.0025, "length of each streamed G1 segment of an injection", lo=1e-4, hi=0.05
+    )
     status_rate_hz: float = num(100.0, "status polling rate ('?')", lo=1, hi=200)
     response_timeout_s: float = num(2.0, "longest wait for ok/error or a status report", lo=0.01)
     write_settings: bool = field(
@@ -76,6 +91,18 @@ class InjectorConfig(Section):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        # Streaming: GRBL's planner must be able to stop within what it holds, the window
+        # less a segment being refilled and a status period of travel, or it slows down.
+        v = self.max_speed_m_s
+        need = v * v / (2 * self.acceleration_m_s2) + 2 * self.stream_segment_m
+        need += v / self.status_rate_hz
+        if self.stream_window_m < need:
+            raise ConfigError(
+                f"injector.stream_window_m = {self.stream_window_m!r}: allowed range "
+                f"[{need:.4g}, 0.1] (the stopping distance at injector.max_speed_m_s, "
+                f"v^2/2a = {v * v / (2 * self.acceleration_m_s2):.4g} m, two segments and a "
+                f"status period; or raise injector.acceleration_m_s2)"
+            )
         if self.mode == "two-axis" and self.slave_axis == self.master_axis:
             raise ConfigError(
                 f"injector.master_axis = {self.master_axis!r}: must differ from "

@@ -4,15 +4,34 @@
 `ok` or `error:N`; realtime bytes (`?` status, `!` feed hold, `~` resume, 0x85
 jog cancel, 0x18 soft reset) written at once, between lines if need be. A
 reader thread parses everything GRBL sends: responses, status reports
-`<State|MPos:..|FS:..>`, `ALARM:N` (raised as `GrblAlarm` with GRBL's meaning),
-the banner. Status reports are stamped at the midpoint of the `?` and its
-answer; the half round trip is the stamp's uncertainty.
+`<State|MPos:..|FS:..>` or `<State|WPos:..|WCO:..>`, `ALARM:N` (raised as
+`GrblAlarm` with GRBL's meaning), the banner. Status reports are stamped at the
+midpoint of the `?` and its answer; the half round trip is the stamp's
+uncertainty.
+
+What genuine GRBL 1.1h does, and the driver relies on (measured on the
+unmodified firmware in grbl-sim, see rig/emulators/genuine.py):
+
+- a `?` pending when a soft reset arrives is discarded: the reset forgets it,
+  and a query left unanswered for `REQUERY_S` is asked again;
+- after a reset while moving (ALARM:3) the banner comes ~0.5 s later and bytes
+  sent meanwhile get no reply: nothing is sent between a reset and its banner;
+- in ALARM:1/ALARM:2 (hard or soft limit) GRBL answers neither `?` nor lines
+  until a reset, and swallows a reset sent within ~0.5 s of the alarm:
+  waiting calls raise the alarm at once and `reset()` repeats the reset;
+- `!` while idle is Hold:0, and lines get no `ok` while held: `stop()` always
+  ends a hold with a reset, which fails any call still waiting for an `ok`;
+- with homing enabled ($22=1) GRBL powers up in Alarm without an ALARM line:
+  `connect()` refuses a controller in Alarm;
+- $10 selects MPos or WPos (with WCO every few reports) in reports: both parse.
 
 `GrblInjector` moves the slave and the master injector together. In
 "two-axis" mode one `G1` carries both axes the same distance, so both start and
 stop together; GRBL's F is the *vector* feed, so a speed v on each of the two
 axes needs F = v sqrt(2). In "ganged" mode (GRBL's dual-motor build) one axis
-drives both motors and F = v.
+drives both motors and F = v. A long move is streamed (`MotionStream`) in short
+segments, never more than `injector.stream_window_m` ahead of the motors: GRBL
+has no host watchdog, so whatever sits in its planner runs on if the host dies.
 """
 
 from __future__ import annotations
@@ -40,33 +59,78 @@ SOFT_RESET = b"\x18"
 JOG_CANCEL = b"\x85"
 _BANNER = re.compile(r"Grbl (\S+) \['\$' for help\]")
 
+HALTING_ALARMS = frozenset({1, 2})
+"""Hard and soft limit: GRBL then answers nothing but a reset (grbl/protocol.c)."""
+RESET_BANNER_S = 1.5
+"""Longest real wait for the banner after one reset (GRBL: ~0.5 s after ALARM:3, more on a loaded host)."""
+RESET_ATTEMPTS = 4
+"""Resets sent at most by `reset()` (one within ~0.5 s of a limit alarm is swallowed)."""
+REQUERY_S = 0.25
+"""A `?` unanswered this long (real s) was lost (e.g. to a reset): ask again."""
+
+_RESET = "\x00reset"  # sentinels in the response queue: a reset, a halting alarm
+_HALT = "\x00halt"
+
 
 @dataclass(frozen=True)
 class GrblStatus:
-    """One status report: state ("Idle", "Run", "Hold:0", "Alarm", ...), MPos in mm."""
+    """One status report: state ("Idle", "Run", "Hold:0", "Alarm", ...), positions in mm.
+
+    `mpos_mm` is the machine position (reported as MPos, or WPos + WCO when
+    GRBL reports work positions, $10=0); `wco_mm` is the work coordinate
+    offset last reported (zeros until GRBL sends one).
+    """
 
     t_ns: int
     state: str
     mpos_mm: tuple[float, float, float]
     feed_mm_min: float
     round_trip_ns: int
+    wco_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def axis_mm(self, axis: str) -> float:
         return self.mpos_mm[AXES.index(axis)]
 
+    @property
+    def wpos_mm(self) -> tuple[float, float, float]:
+        return tuple(m - o for m, o in zip(self.mpos_mm, self.wco_mm))  # type: ignore[return-value]
 
-def parse_status(line: str, t_ns: int = 0, round_trip_ns: int = 0) -> GrblStatus:
-    """Parse `<Idle|MPos:0.000,1.000,0.000|FS:0,0>` (fields in any order)."""
+
+def _xyz(value: str) -> tuple[float, float, float]:
+    vals = [float(v) for v in value.split(",")]
+    return (*vals, 0.0, 0.0, 0.0)[:3]  # type: ignore[return-value]
+
+
+def parse_status(
+    line: str,
+    t_ns: int = 0,
+    round_trip_ns: int = 0,
+    wco_mm: tuple[float, float, float] | None = None,
+) -> GrblStatus:
+    """Parse `<Idle|MPos:0.000,1.000,0.000|FS:0,0>` or `<Idle|WPos:..|FS:..|WCO:..>`.
+
+    Fields come in any order; `wco_mm` is the offset known from earlier reports
+    (GRBL sends WCO only every 10-30 reports and when it changes).
+    """
     body = line.strip()[1:-1].split("|")
-    state, mpos, feed = body[0], (0.0, 0.0, 0.0), 0.0
+    state, feed = body[0], 0.0
+    mpos: tuple[float, float, float] | None = None
+    wpos: tuple[float, float, float] | None = None
+    wco = wco_mm or (0.0, 0.0, 0.0)
     for part in body[1:]:
         key, _, value = part.partition(":")
         if key == "MPos":
-            vals = [float(v) for v in value.split(",")]
-            mpos = (*vals, 0.0, 0.0, 0.0)[:3]  # type: ignore[assignment]
+            mpos = _xyz(value)
+        elif key == "WPos":
+            wpos = _xyz(value)
+        elif key == "WCO":
+            wco = _xyz(value)
         elif key in ("FS", "F"):
             feed = float(value.split(",")[0])
-    return GrblStatus(t_ns, state, mpos, feed, round_trip_ns)
+    if mpos is None:
+        w = wpos or (0.0, 0.0, 0.0)
+        mpos = (w[0] + wco[0], w[1] + wco[1], w[2] + wco[2])
+    return GrblStatus(t_ns, state, mpos, feed, round_trip_ns, wco)
 
 
 class GrblDriver:
@@ -86,11 +150,15 @@ class GrblDriver:
         self.response_timeout_s = response_timeout_s
         self.on_alarm = on_alarm
         self.on_link_lost = on_link_lost
+        self.queued_motion_mm: Callable[[], float] | None = None
+        """Motion GRBL may still hold (set by the injector): said when the link is lost."""
         self.version: str | None = None
         self.build_info: list[str] = []
         self.alarm: GrblAlarm | None = None
+        self.halted = False  # in ALARM:1/2 until a reset's banner
         self.link_error: LinkLost | None = None
         self.status: GrblStatus | None = None
+        self.wco_mm: tuple[float, float, float] | None = None
         self.messages: list[str] = []
         self._responses: queue.Queue[str] = queue.Queue()
         self._info: list[str] = []
@@ -99,27 +167,45 @@ class GrblDriver:
         self._status_cond = threading.Condition()
         self._status_seq = 0
         self._query_sent_ns = 0
+        self._query_sent_real = 0.0
         self._banner = threading.Event()
+        self._ready = threading.Event()  # a banner since the last reset: GRBL listens
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
 
     # -- connection --------------------------------------------------------------------
     def connect(self) -> str:
-        """Start the reader, soft-reset, wait for the banner; returns GRBL's version."""
+        """Start the reader, reset, wait for the banner; returns GRBL's version.
+
+        Refuses (DeviceError) a controller that is in Alarm after the reset:
+        homing enabled ($22=1) powers GRBL up locked, and a reset while moving
+        leaves it locked; either needs the operator.
+        """
         self.port.timeout = 0.02
         self._running.set()
         self._thread = threading.Thread(target=self._read_loop, name="grbl-reader", daemon=True)
         self._thread.start()
-        self.soft_reset()
-        if not self._banner.wait(self.response_timeout_s):
+        try:
+            self.reset()
+        except DeviceError:
             raise DeviceError(
                 f"injector controller on {getattr(self.port, 'port', '?')}: no GRBL banner "
                 f"after a soft reset (is it a GRBL 1.1 board, at injector.baud?)"
-            )
+            ) from None
         assert self.version is not None
         if not self.version.startswith("1.1"):
             raise DeviceError(f"injector controller runs Grbl {self.version}; this needs 1.1")
         self.build_info = [ln for ln in self.send("$I") if ln.startswith("[")]
+        st = self.query_status()
+        if st.state.startswith("Alarm"):
+            why = (
+                f"after {self.alarm}" if self.alarm is not None
+                else "at power-up: homing is enabled ($22=1), so GRBL starts locked"
+            )  # fmt: skip
+            raise DeviceError(
+                f"injector controller is in Alarm {why}; home the injectors ($H) or, once "
+                f"the rig is safe, unlock them ($X), then retry"
+            )
         return self.version
 
     def close(self) -> None:
@@ -155,28 +241,60 @@ class GrblDriver:
         self.realtime(JOG_CANCEL)
 
     def soft_reset(self) -> None:
+        """Send 0x18. GRBL discards a pending `?` and unanswered lines; until its banner
+        the driver sends nothing (bytes in that window get no reply)."""
         self._banner.clear()
+        self._ready.clear()
+        with self._status_cond:
+            self._query_sent_ns = 0
+            self._status_cond.notify_all()
+        self._responses.put(_RESET)
         self.realtime(SOFT_RESET)
+
+    def reset(self, attempts: int = RESET_ATTEMPTS) -> None:
+        """Soft-reset until the banner comes (GRBL swallows one sent too soon after a
+        limit alarm); raises DeviceError after `attempts` resets without a banner."""
+        for _ in range(attempts):
+            self.soft_reset()
+            if self._banner.wait(max(RESET_BANNER_S, self.response_timeout_s / attempts)):
+                return
+            if self.link_error is not None:
+                raise self.link_error
+        raise DeviceError(f"injector controller: no banner after {attempts} soft resets")
+
+    def _raise_if_failed(self) -> None:
+        if self.link_error is not None:
+            raise self.link_error
+        if self.halted and self.alarm is not None:
+            raise self.alarm
+
+    def _wait_ready(self, deadline: float, what: str) -> None:
+        while not self._ready.wait(0.02):
+            self._raise_if_failed()
+            if time.monotonic() > deadline:
+                raise DeviceError(f"injector controller: no banner after a reset ({what})")
 
     def send(self, line: str, timeout_s: float | None = None) -> list[str]:
         """Send one line, wait for `ok`; returns the lines GRBL sent before it.
 
         Raises GrblCommandError on error:N, GrblAlarm if GRBL is (or goes) in alarm
-        on the way, LinkLost if the link ends, DeviceError on a timeout.
+        on the way, LinkLost if the link ends, DeviceError on a timeout or when a
+        reset discards the line.
         """
         timeout = self.response_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
         with self._command_lock:
+            self._wait_ready(deadline, f"to send {line!r}")
+            self._raise_if_failed()
             while not self._responses.empty():
                 self._responses.get_nowait()
             self._info = []
             self.write(line.encode("ascii") + b"\n")
-            deadline = time.monotonic() + timeout
             while True:
                 try:
                     reply = self._responses.get(timeout=0.05)
                 except queue.Empty:
-                    if self.link_error is not None:
-                        raise self.link_error from None
+                    self._raise_if_failed()
                     if time.monotonic() > deadline:
                         raise DeviceError(
                             f"injector controller: no answer to {line!r} within {timeout} s"
@@ -184,6 +302,11 @@ class GrblDriver:
                     continue
                 if reply == "ok":
                     return list(self._info)
+                if reply == _RESET:
+                    raise DeviceError(f"injector controller: {line!r} discarded by a reset")
+                if reply == _HALT:
+                    self._raise_if_failed()
+                    continue
                 if reply.startswith("error:"):
                     code = int(reply[6:])
                     if code == 9 and self.alarm is not None:
@@ -191,19 +314,38 @@ class GrblDriver:
                     raise GrblCommandError(code, line)
 
     def query_status(self, timeout_s: float | None = None) -> GrblStatus:
-        """Send `?` and wait for the report it triggers."""
+        """Send `?` (unless one is on its way: share its answer) and wait for the report."""
         timeout = self.response_timeout_s if timeout_s is None else timeout_s
+        deadline = time.monotonic() + timeout
+        self._wait_ready(deadline, "for a status report")
         with self._status_cond:
             seq = self._status_seq
-            if not self._query_sent_ns:  # else one is on its way: share its answer
-                self._query_sent_ns = self.clock.now_ns()
-                self.write(STATUS_QUERY)
-            if not self._status_cond.wait_for(lambda: self._status_seq > seq, timeout):
-                if self.link_error is not None:
-                    raise self.link_error
-                raise DeviceError(f"injector controller: no status report within {timeout} s")
+            while self._status_seq <= seq:
+                self._raise_if_failed()
+                real = time.monotonic()
+                lost = not self._query_sent_ns or real - self._query_sent_real > REQUERY_S
+                if lost and self._ready.is_set():
+                    self._query_sent_ns = self.clock.now_ns()
+                    self._query_sent_real = real
+                    self.write(STATUS_QUERY)
+                if real > deadline:
+                    raise DeviceError(f"injector controller: no status report within {timeout} s")
+                self._status_cond.wait(min(0.05, max(deadline - real, 0.001)))
             assert self.status is not None
             return self.status
+
+    def wait_status(self, after_seq: int, timeout_s: float) -> GrblStatus | None:
+        """The first report numbered above `after_seq` (someone else asked), or None."""
+        with self._status_cond:
+            self._status_cond.wait_for(
+                lambda: self._status_seq > after_seq or self.link_error is not None or self.halted,
+                timeout_s,
+            )
+            return self.status if self._status_seq > after_seq else None
+
+    @property
+    def status_seq(self) -> int:
+        return self._status_seq
 
     def settings(self) -> dict[int, float]:
         out: dict[int, float] = {}
@@ -221,7 +363,18 @@ class GrblDriver:
     # -- bytes in ----------------------------------------------------------------------
     def _lost(self, message: str) -> None:
         if self.link_error is None:
-            self.link_error = LinkLost(message)
+            queued = None
+            if self.queued_motion_mm is not None:
+                with contextlib.suppress(Exception):
+                    queued = self.queued_motion_mm()
+            if queued is None:
+                tail = "the motors may still run: at most the motion queued in the controller"
+            else:
+                tail = (
+                    f"the motors may still run: at most the queued motion, "
+                    f"{queued:.1f} mm of injection"
+                )
+            self.link_error = LinkLost(f"{message}; {tail}")
             with self._status_cond:
                 self._status_cond.notify_all()
             if self.on_link_lost is not None:
@@ -253,7 +406,13 @@ class GrblDriver:
                 sent = self._query_sent_ns
                 rtt = now - sent if sent else 0
                 stamp = sent + rtt // 2 if sent else now
-                self.status = parse_status(line, stamp, rtt)
+                try:
+                    st = parse_status(line, stamp, rtt, self.wco_mm)
+                except ValueError:
+                    self.messages.append(line)  # torn report: the query is asked again
+                    return
+                self.status = st
+                self.wco_mm = st.wco_mm
                 self._query_sent_ns = 0
                 self._status_seq += 1
                 self._status_cond.notify_all()
@@ -265,11 +424,20 @@ class GrblDriver:
             except ValueError:
                 code = -1
             self.alarm = GrblAlarm(code)
+            if code in HALTING_ALARMS:
+                self.halted = True
+                self._responses.put(_HALT)
+                with self._status_cond:
+                    self._status_cond.notify_all()
             if self.on_alarm is not None:
                 self.on_alarm(self.alarm)
         elif (m := _BANNER.search(line)) is not None:
             self.version = m.group(1)
+            self.halted = False
+            with self._status_cond:
+                self._query_sent_ns = 0  # whatever was pending died with the reset
             self._banner.set()
+            self._ready.set()
         else:
             self.messages.append(line)
             self._info.append(line)
@@ -286,6 +454,9 @@ class GrblInjector:
         self.driver = driver
         self.config = config
         self.origin_mm = 0.0
+        self.stream: MotionStream | None = None
+        if driver is not None:
+            driver.queued_motion_mm = self.queued_motion_mm
 
     def configure(self) -> None:
         """Write calibration and limits: $100.. steps/mm, $110.. mm/min, $120.. mm/s^2."""
@@ -317,7 +488,22 @@ class GrblInjector:
         return f"G91 G21 G1 {c.slave_axis}{mm:.4f} {c.master_axis}{mm:.4f} F{feed:.3f}"
 
     def move(self, delta_m: float, speed_m_s: float) -> None:
+        """One G1 for the whole move (short moves; long ones: `stream_move`)."""
         self.driver.send(self.move_line(delta_m, speed_m_s))
+
+    def stream_move(self, delta_m: float, speed_m_s: float) -> MotionStream:
+        """Start streaming a relative move in segments (see `MotionStream`)."""
+        self.move_line(delta_m, speed_m_s)  # validates the speed before anything moves
+        if self.stream is not None and self.stream.running:
+            raise RigError("injector: a streamed move is still running")
+        self.stream = MotionStream(self, delta_m, speed_m_s)
+        self.stream.start()
+        return self.stream
+
+    def queued_motion_mm(self) -> float:
+        """Motion the controller may hold beyond the last reported position (mm)."""
+        s = self.stream
+        return s.queued_mm() if s is not None and s.running else 0.0
 
     def status(self) -> GrblStatus:
         return self.driver.query_status()
@@ -343,18 +529,125 @@ class GrblInjector:
     def stop(self, timeout_s: float = 10.0) -> None:
         """Hold, wait for the motors to stand still, then soft-reset to flush the planner.
 
-        A reset in Hold:0 or Idle keeps the position and raises no alarm.
+        A reset in Hold:0 keeps the position and raises no alarm; a hold while
+        idle is Hold:0 too (lines then wait for `~`), so the reset always follows.
+        In a limit alarm GRBL has stopped the motors itself: nothing is sent.
         """
-        self.driver.feed_hold()
+        stream = self.stream
+        if stream is not None:
+            stream.cancel()
+        drv = self.driver
+        if drv.halted:
+            return
+        drv.feed_hold()
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            st = self.driver.query_status()
-            if st.state in ("Hold:0", "Idle", "Alarm"):
+        while True:
+            st = drv.query_status()
+            if st.state in ("Hold:0", "Idle") or st.state.startswith("Alarm"):
                 break
+            if time.monotonic() > deadline:
+                raise DeviceError(f"injectors still moving {timeout_s} s after a feed hold")
             time.sleep(0.005)
-        else:
-            raise DeviceError(f"injectors still moving {timeout_s} s after a feed hold")
-        if st.state != "Idle":
-            self.driver.soft_reset()
-            if not self.driver._banner.wait(self.driver.response_timeout_s):
-                raise DeviceError("injector controller: no banner after the soft reset")
+        drv.reset()
+        if stream is not None:
+            stream.join(timeout_s)
+
+
+class MotionStream:
+    """A relative move of both injectors streamed as short G1 segments.
+
+    GRBL keeps running whatever its planner holds, so the motion the controller
+    holds beyond the last reported position is kept at most
+    `injector.stream_window_m`: that is all the rod can move if the host dies.
+    Collinear segments at one feed join at full speed in GRBL's planner, which
+    only has to be able to stop at the end of what it holds: the window must
+    exceed the stopping distance v^2 / 2a (checked in the configuration), or
+    the planner slows down.
+
+    At a clock speed-up (emulated devices only) the host could not send the
+    lines fast enough: segments then grow so at most `MAX_LINES_PER_REAL_S`
+    go out per real second, and the window with them.
+    """
+
+    MAX_LINES_PER_REAL_S = 150.0
+
+    def __init__(self, injector: GrblInjector, delta_m: float, speed_m_s: float) -> None:
+        self.injector = injector
+        self.driver = injector.driver
+        c = injector.config
+        self.speed_m_s = speed_m_s
+        self.direction = 1.0 if delta_m >= 0 else -1.0
+        self.total_mm = abs(delta_m) * 1e3
+        speedup = self.driver.clock.speedup
+        seg = max(c.stream_segment_m, speed_m_s * speedup / self.MAX_LINES_PER_REAL_S)
+        self.segment_mm = seg * 1e3
+        self.window_mm = max(c.stream_window_m, 3 * seg) * 1e3
+        self.sent_mm = 0.0  # along the move, sent to the controller
+        self.done_mm = 0.0  # along the move, last reported
+        self.segments = 0
+        self.error: RigError | None = None
+        self.finished = threading.Event()
+        self._cancel = threading.Event()
+        self._start_mm = 0.0
+        self._thread = threading.Thread(target=self._loop, name="grbl-stream", daemon=True)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    @property
+    def cancelled(self) -> bool:
+        return self._cancel.is_set()
+
+    def start(self) -> None:
+        st = self.driver.query_status()
+        self._start_mm = st.axis_mm(self.injector.config.master_axis)
+        self._thread.start()
+
+    def cancel(self) -> None:
+        """Send no more segments (what GRBL holds still runs: hold or reset it)."""
+        self._cancel.set()
+
+    def join(self, timeout_s: float | None = None) -> None:
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout_s)
+
+    def queued_mm(self) -> float:
+        """Sent but not yet reported as done (an upper bound of what GRBL holds)."""
+        return max(0.0, self.sent_mm - self.done_mm)
+
+    def _progress(self, st: GrblStatus) -> float:
+        pos = st.axis_mm(self.injector.config.master_axis)
+        return (pos - self._start_mm) * self.direction
+
+    def _loop(self) -> None:
+        drv, inj = self.driver, self.injector
+        poll_s = 0.5 / max(inj.config.status_rate_hz, 1.0)
+        try:
+            st = drv.status
+            seq = drv.status_seq
+            while not self._cancel.is_set() and self.sent_mm < self.total_mm - 1e-9:
+                if st is not None:
+                    self.done_mm = max(self.done_mm, self._progress(st))
+                left = self.total_mm - self.sent_mm
+                step = min(self.segment_mm, left)
+                if left - step < 0.25 * self.segment_mm:
+                    step = left  # no sliver of a last segment
+                if self.sent_mm + step - self.done_mm <= self.window_mm + 1e-9:
+                    # Segments between rounded cumulative targets: their sum is the move.
+                    delta = round(self.sent_mm + step, 4) - round(self.sent_mm, 4)
+                    if self._cancel.is_set():
+                        break
+                    drv.send(inj.move_line(self.direction * delta * 1e-3, self.speed_m_s))
+                    self.sent_mm += step
+                    self.segments += 1
+                    continue
+                # The window is full: wait for a newer position (the poller's or our own).
+                newer = drv.wait_status(seq, poll_s)
+                st = newer if newer is not None else drv.query_status()
+                seq = drv.status_seq
+        except RigError as exc:
+            if not self._cancel.is_set():
+                self.error = exc
+        finally:
+            self.finished.set()

@@ -248,8 +248,14 @@ class ProtocolRun:
                 self._emergency_stop(reason)
             sync = self._finish()
         if reason is not None:
-            raise SafetyStop(f"{reason} (motors stopped; recording closed: {self.path})")
+            raise SafetyStop(f"{reason} ({self._motors()}; recording closed: {self.path})")
         return ProtocolResult(self.path, tuple(self.outcomes), sync)
+
+    def _motors(self) -> str:
+        """What is known of the motors after a stop: with the injector link lost, not much."""
+        if self.devices.injector.driver.link_error is not None:
+            return "motors not confirmed stopped: the injector link is lost"
+        return "motors stopped"
 
     def _emergency_stop(self, reason: str) -> None:
         with contextlib.suppress(Exception):
@@ -325,12 +331,15 @@ class ProtocolRun:
         lock = LockupDetector(p.lockup_slope_n_per_m, p.lockup_window_m, p.lockup_min_force_n)
         self.event("inject_start", f"inject {target:g} m at {speed:g} m/s", speed)
         acq.commanded_speed_m_s = speed
-        inj.move(target, speed)
+        # Streamed in segments: GRBL never holds more than injector.stream_window_m of it.
+        stream = inj.stream_move(target, speed)
         self.operator.show(f"run {i}: injecting {target:g} m at {speed:g} m/s")
         reason, max_force, length = "target_reached", -math.inf, 0.0
         moving_seen = False
         while True:
             self._check()
+            if stream.error is not None:
+                raise stream.error
             st = self._status()
             length = inj.injected_length_m(st)
             force = acq.force_n()
@@ -347,7 +356,11 @@ class ProtocolRun:
                     )
                     break
             moving_seen = moving_seen or st.state == "Run"
-            if st.state == "Idle" and (moving_seen or length >= target - 1e-4):
+            if (
+                stream.finished.is_set()
+                and st.state == "Idle"
+                and (moving_seen or length >= target - 1e-4)
+            ):
                 self.event("target_reached", f"injected {length:.4f} m", length)
                 break
             self.clock.sleep(self.POLL_S)
@@ -367,13 +380,19 @@ class ProtocolRun:
         if length_m <= 1e-6:
             return
         acq.commanded_speed_m_s = -speed
-        inj.move(-length_m, speed)
+        stream = inj.stream_move(-length_m, speed)
         moving_seen = False
         while True:
             self._check()
+            if stream.error is not None:
+                raise stream.error
             st = self._status()
             moving_seen = moving_seen or st.state == "Run"
-            if st.state == "Idle" and (moving_seen or inj.injected_length_m(st) <= 1e-4):
+            if (
+                stream.finished.is_set()
+                and st.state == "Idle"
+                and (moving_seen or inj.injected_length_m(st) <= 1e-4)
+            ):
                 break
             self.clock.sleep(self.POLL_S)
         acq.commanded_speed_m_s = 0.0

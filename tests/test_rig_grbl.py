@@ -1,5 +1,7 @@
 """The GRBL driver: exact bytes of each command, and its behaviour against the
-GRBL 1.1 emulator on a pty (motion, hold/resume, reset, alarms, lost link)."""
+GRBL 1.1 emulator on a pty (motion, hold/resume, reset, alarms, lost link).
+
+No fixed sleeps: every wait is on a condition with a timeout (`_until`)."""
 
 import math
 import time
@@ -29,6 +31,21 @@ def grbl():
 
 def _sent(emu):
     return b"".join(chunk for _, chunk in emu.rx_log)
+
+
+def _until(predicate, timeout_s=3.0, what="condition"):
+    """Wait for `predicate()` to hold; returns its value."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = predicate()
+        if value:
+            return value
+        assert time.monotonic() < deadline, f"{what} not reached within {timeout_s} s"
+        time.sleep(0.002)
+
+
+def _state(inj, *states):
+    return _until(lambda: (st := inj.status()).state in states and st, what=f"state {states}")
 
 
 def test_move_line_uses_the_vector_feed():
@@ -67,8 +84,7 @@ def test_realtime_bytes(grbl):
     inj.driver.feed_hold()
     inj.driver.resume()
     inj.driver.jog_cancel()
-    inj.driver.query_status()
-    time.sleep(0.05)
+    inj.driver.query_status()  # answered: GRBL has read every byte before the `?`
     assert _sent(emu)[n:] == b"!~\x85?"
 
 
@@ -77,8 +93,7 @@ def test_move_both_axes_at_the_commanded_speed(grbl):
     inj.configure()
     inj.zero()
     inj.move(0.05, 0.1)
-    time.sleep(0.25)
-    st = inj.status()
+    st = _until(lambda: (st := inj.status()).axis_mm("Y") > 10 and st, what="cruise")
     assert st.state == "Run"
     assert st.feed_mm_min == pytest.approx(0.1 * 60e3 * math.sqrt(2), rel=1e-3)
     slave, master = inj.positions_m(st)
@@ -87,26 +102,23 @@ def test_move_both_axes_at_the_commanded_speed(grbl):
     assert emu.axis_mm("Y", st.t_ns) == pytest.approx(
         st.axis_mm("Y"), abs=100 * st.round_trip_ns * 1e-9 + 1e-3
     )
-    time.sleep(0.5)
-    st = inj.status()
-    assert st.state == "Idle" and inj.injected_length_m(st) == pytest.approx(0.05)
+    st = _state(inj, "Idle")
+    assert inj.injected_length_m(st) == pytest.approx(0.05)
 
 
 def test_feed_hold_resume_and_stop(grbl):
     inj, emu = grbl
     inj.configure()
     inj.move(0.1, 0.1)
-    time.sleep(0.2)
+    _until(lambda: inj.status().axis_mm("Y") > 5, what="5 mm of the move")
     inj.hold()
-    time.sleep(0.15)
-    st = inj.status()
-    assert st.state == "Hold:0"
+    st = _state(inj, "Hold:0")
     held = st.axis_mm("Y")
-    time.sleep(0.1)
+    t_held = emu.clock.now_ns()
+    _until(lambda: emu.clock.now_ns() > t_held + 50_000_000)
     assert inj.status().axis_mm("Y") == held
     inj.driver.resume()
-    time.sleep(0.1)
-    assert inj.status().state == "Run"
+    _state(inj, "Run")
     inj.stop()  # hold, then a reset in Hold:0: no alarm, position kept
     st = inj.status()
     assert st.state == "Idle" and inj.driver.alarm is None
@@ -118,9 +130,8 @@ def test_soft_reset_while_moving_raises_alarm_3(grbl):
     alarms = []
     inj.driver.on_alarm = alarms.append
     inj.move(0.1, 0.1)
-    time.sleep(0.1)
-    inj.driver.soft_reset()
-    time.sleep(0.1)
+    _state(inj, "Run")
+    inj.driver.reset()  # ALARM:3, then the banner ~0.5 s later
     assert [a.code for a in alarms] == [3]
     assert "Reset while in motion" in str(alarms[0])
     with pytest.raises(GrblAlarm, match="ALARM:3"):
@@ -134,10 +145,16 @@ def test_alarm_is_surfaced_with_grbl_meaning(grbl):
     alarms = []
     inj.driver.on_alarm = alarms.append
     inj.move(0.1, 0.1)
-    time.sleep(0.1)
+    _state(inj, "Run")
     emu.alarm(1)
-    time.sleep(0.05)
+    _until(lambda: alarms, what="the alarm")
     assert str(alarms[0]).startswith("injector controller ALARM:1: Hard limit triggered")
+    # GRBL answers nothing in a limit alarm: waiting calls raise the alarm at once.
+    with pytest.raises(GrblAlarm, match="ALARM:1"):
+        inj.status()
+    with pytest.raises(GrblAlarm, match="ALARM:1"):
+        inj.move(0.01, 0.1)
+    inj.driver.reset()  # swallowed within 0.5 s of the alarm: repeated until the banner
     assert inj.status().state == "Alarm"
 
 
@@ -156,7 +173,8 @@ def test_unplugged_controller_is_a_lost_link(grbl):
     lost = []
     inj.driver.on_link_lost = lost.append
     emu.unplug()
-    time.sleep(0.1)
+    _until(lambda: lost, what="the lost link")
     assert len(lost) == 1
+    assert "the motors may still run" in str(lost[0])
     with pytest.raises(LinkLost):
         inj.status()
