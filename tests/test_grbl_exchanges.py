@@ -10,9 +10,7 @@ import threading
 import time
 
 import pytest
-
-pytest.register_assert_rewrite("grbl_targets")
-from grbl_targets import Raw  # noqa: E402
+from grbl_raw import Raw
 
 from rig.config import InjectorConfig
 from rig.errors import DeviceError, GrblAlarm
