@@ -26,7 +26,7 @@ import numpy as np
 from sim.engine import kernels as K
 from sim.engine import simulate
 from sim.engine.run import build_params, resting_sink_m
-from sim.engine.state import Stepper, rod_props, straight_state
+from sim.engine.state import Stepper, make_params, rod_props, straight_state
 from sim.presets import DEFAULT
 
 SIZES = (100, 400, 1600)
@@ -50,10 +50,8 @@ def this_engine(n: int, dt: float, steps: int) -> float:
     z = -(case.dr_m + resting_sink_m(case))
     state = straight_state(props, (0.0, 0.0, z))
     state.v[0] = SPEED
-    p = build_params(case, dt, 0.0)
-    p[K.P_IMP_FORCE] = 0.0
-    ip = np.array([K.MODE_FIXED, 1, 0, 0, 0], dtype=np.int64)
-    s = Stepper(props, state, p, ip, n_out=10**6)
+    p = make_params(build_params(case, dt), imp_force=0.0, mode=K.MODE_FIXED)
+    s = Stepper(props, state, p, n_out=10**6)
     s.advance(10)  # compile / warm up
     times = []
     for _ in range(REPEATS):

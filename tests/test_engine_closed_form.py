@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from sim.engine import kernels as K
+from sim.engine.run import build_params, resting_sink_m
 from sim.engine.stability import step_limit
-from sim.engine.state import Stepper, default_params, rod_props, straight_state
+from sim.engine.state import Stepper, make_params, rod_props, straight_state
 from sim.model import G_STANDARD, Case, Rod
 from sim.presets import DEFAULT, PAPER_ROD
 from sim.theory import sinusoidal_load, sinusoidal_wavelength
@@ -38,13 +39,24 @@ def stepper(
     rod: Rod = ROD,
 ) -> Stepper:
     props = rod_props(rod, n, length / n)
-    p = default_params()
-    p[K.P_DT] = safety * step_limit(case, length / n).dt_crit_s
-    if gravity:
-        p[K.P_GZ] = -G_STANDARD
-    p[K.P_LAB_DAMP] = damping
-    ip = np.array([K.MODE_FIXED, 1, nfix_nodes, nfix_elems, 0], dtype=np.int64)
-    return Stepper(props, straight_state(props, start), p, ip, n_out=10**6)
+    p = make_params(
+        dt=safety * step_limit(case, length / n).dt_crit_s,
+        gz=-G_STANDARD if gravity else 0.0,
+        lab_damp=damping,
+        mode=K.MODE_FIXED,
+        nfix_nodes=nfix_nodes,
+        nfix_elems=nfix_elems,
+    )
+    return Stepper(props, straight_state(props, start), p, n_out=10**6)
+
+
+def on_the_wall(s: Stepper, case: Case, **changes: float) -> None:
+    """Give `s` the pipe wall, gravity and friction of `case` (MODE_FIXED kept)."""
+    p = build_params(case, s.dt)
+    s.params = make_params(
+        p, mode=K.MODE_FIXED, nfix_nodes=s.params.nfix_nodes, nfix_elems=s.params.nfix_elems,
+        imp_force=0.0, **changes,
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize("n", [10, 20, 40])
@@ -69,7 +81,7 @@ def test_cantilever_tip_load(n):
     L = 0.02
     s = stepper(n, L, gravity=False, damping=200.0)
     load = 2e-4
-    s.p[K.P_TIP_FZ] = -load
+    s.set(tip_fz=-load)
     assert s.run_for(0.25) == K.OK
     span = L - 0.5 * L / n
     timoshenko = load * span**3 / (3 * EI) + load * span / GA
@@ -86,7 +98,7 @@ def test_euler_buckling_of_a_clamped_column(n):
     growth = {}
     for factor in (0.97, 1.03):
         s = stepper(n, L, gravity=False)
-        s.p[K.P_TIP_FX] = -factor * p_cr
+        s.set(tip_fx=-factor * p_cr)
         s.state.v[1, :] = 1e-4 * np.linspace(0, 1, n + 1) ** 2  # a small lateral kick
         tip = []
         for _ in range(100):
@@ -104,17 +116,12 @@ def test_rod_dragged_on_the_pipe_bottom(n):
     case = DEFAULT
     L = 0.3
     dr = case.dr_m
-    from sim.engine.run import build_params, resting_sink_m
-
     s = stepper(n, L, nfix_elems=0, start=(0.0, 0.0, -(dr + resting_sink_m(case))))
-    p = build_params(case, s.dt, 0.0)
-    p[K.P_IMP_FORCE] = 0.0
-    s.p[:] = p
-    s.p[K.P_VD_X] = -0.05
+    on_the_wall(s, case, vd_x=-0.05)
     assert s.run_for(0.6) == K.OK
     # sliding friction does not damp axial waves: average the 1 kHz output
-    k = int(s.ist[K.IS_NOUT])
-    tension = -s.out_p[k - 300 : k].mean()
+    k = s.n_samples
+    tension = -s.out.force[k - 300 : k].mean()
     assert tension == pytest.approx(case.friction.mu * W * L, rel=0.01)
 
 
@@ -122,12 +129,9 @@ def test_sliding_rod_decelerates_at_mu_g_and_sticks():
     # Released at v0 on the bottom: v = v0 - mu g t; it slides v0^2 / (2 mu g), stops
     # and stays (the friction torque leaves a small rocking that dies out).
     case = DEFAULT
-    from sim.engine.run import build_params, resting_sink_m
-
     s = stepper(20, 0.1, nfix_nodes=0, nfix_elems=0)
     s.state.x[2] = -(case.dr_m + resting_sink_m(case))
-    s.p[:] = build_params(case, s.dt, 0.0)
-    s.p[K.P_IMP_FORCE] = 0.0
+    on_the_wall(s, case)
     v0 = 0.2
     s.state.v[0] = v0
     x0 = s.state.x[0].mean()
@@ -182,19 +186,13 @@ def test_sinusoidal_buckling_wavelength_in_the_pipe():
     # settles (with damping) into a sinusoid of wavelength lambda (Eq. 2); at
     # P > P_s Paslay & Bogy give 2 pi sqrt(2 EI / P).
     case = DEFAULT.with_overrides({"friction.dynamic": 0.0})
-    from sim.engine.run import build_params, resting_sink_m
-
     dr = case.dr_m
     lam = sinusoidal_wavelength(EI, W, dr)
     load = 1.1 * sinusoidal_load(EI, W, dr)
     L = 6 * lam
     n = 180
     s = stepper(n, L, nfix_elems=1, start=(0.0, 0.0, -(dr + resting_sink_m(case))))
-    s.p[:] = build_params(case, s.dt, 0.0)
-    s.p[K.P_IMP_FORCE] = 0.0
-    s.p[K.P_LAB_DAMP] = 20.0
-    s.p[K.P_TIP_FX] = -load
-    s.ip[K.IP_TIP_GUIDED] = 1
+    on_the_wall(s, case, lab_damp=20.0, tip_fx=-load, tip_guided=True)
     s.state.v[1] = 1e-4 * np.random.default_rng(1).standard_normal(n + 1)
     assert s.run_for(1.0) == K.OK
     x, y = s.state.x[0], s.state.x[1]
@@ -222,7 +220,7 @@ def test_material_damping_dissipates_and_lowers_the_step_limit():
     energy = {}
     for tau in (0.0, 1e-3):
         s = stepper(n, L, nfix_nodes=0, nfix_elems=0, gravity=False, case=damped)
-        s.p[K.P_TAU] = tau
+        s.set(tau=tau)
         # a symmetric bending mode: no net momentum or angular momentum
         s.state.v[1] = 0.05 * np.cos(2 * np.pi * np.linspace(0, 1, n + 1))
         e0 = s.energies().sum()

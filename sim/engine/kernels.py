@@ -32,27 +32,31 @@ damping, a blow-up, the ends of the rod) take a separate scalar path. Loop
 order and arithmetic are those of the plain formulas: results agree with a
 scalar implementation to rounding.
 
-Boundary modes (``ip[IP_MODE]``):
+The kernel's arguments are named tuples (`RodState`, `RodProps`, `Params`,
+`Counters`, `Scratch`, `Output`): numba types them field by field, so a field
+is addressed by name and a wrong name fails to compile.
+
+Boundary modes (``Params.mode``):
 
 * ``MODE_INJECT``: the injector at x = 0 feeds the rod at speed v (Eq. 14).
   Nodes farther than the injected length l(t) from the tip are upstream of the
   injector; only the most downstream of them (index ``j``) is computed, driven
   kinematically on the injector line at the strain of the first free element
   (releasing nodes at unstrained spacing kicks the rod every l0 / v). With
-  ``IP_CLAMP = 1`` the element straddling the injector keeps the straight
+  ``Params.clamp`` the element straddling the injector keeps the straight
   orientation with zero angular velocity (Eq. 14, clamped); with 0 it tilts
   freely (no bending moment crosses the injector) but does not spin (pinned).
   Elements and nodes upstream of ``j`` are not computed: the cost is
   proportional to the injected length.
-* ``MODE_FIXED``: nodes ``0..IP_NFIX_NODES-1`` move at the constant velocity
-  ``P_VD*``; elements ``0..IP_NFIX_ELEMS-1`` keep their orientation. Used by the
+* ``MODE_FIXED``: nodes ``0..nfix_nodes-1`` move at the constant velocity
+  ``(vd_x, vd_y, vd_z)``; elements ``0..nfix_elems-1`` keep their orientation. Used by the
   closed-form validations (cantilever, column, dragged rod, free rod).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -64,77 +68,140 @@ _NO_NRT: dict[str, Any] = {"_nrt": False}
 alive: they run without numba's reference counting (a private numba flag),
 which otherwise costs two runtime calls per array view, ~0.5 us a step."""
 
-# --- float parameters p[...] ------------------------------------------------
-P_DT = 0
-P_GX, P_GY, P_GZ = 1, 2, 3  # gravity, m/s^2
-P_DR = 4  # radial clearance dr, m
-P_K = 5  # contact stiffness k of Eq. 20, N/m^2
-P_C = 6  # contact damping C of Eq. 17, N s/m^2
-P_LINE_B = 7  # compliance B of Eq. 16, m^2/N (0: the linear law of Eq. 20)
-P_MU_SA, P_MU_DA, P_MU_SL, P_MU_DL = 8, 9, 10, 11  # static/dynamic, axial/lateral
-P_RADIUS = 12  # rod radius r, m
-P_V_INJ = 13  # injection speed v, m/s
-P_L_START = 14  # injected length at t = 0, m
-P_Z_INJ = 15  # height of the injector line, m
-P_IMP_FORCE = 16  # peak lateral perturbation per node, N
-P_IMP_DECAY = 17  # e-folding time of the perturbation, s
-P_TAU = 18  # Kelvin-Voigt retardation time, s
-P_LAB_DAMP = 19  # viscous damping against the lab, 1/s (validation only)
-P_TIP_FX, P_TIP_FY, P_TIP_FZ = 20, 21, 22  # dead load on the tip node, N
-P_VD_X, P_VD_Y, P_VD_Z = 23, 24, 25  # velocity of the fixed nodes (MODE_FIXED)
-P_Z_TOP = 26  # height that counts as "reached the top of the pipe", m
-P_MAX_STRAIN = 27  # blow-up bound on |sigma|
-P_FORCE_RATE = 28  # rate of the force output, Hz
-P_CONTACT_ON = 29  # 1: pipe wall present
-P_EL_LEN = 30  # reference element length l0 (uniform), m
-N_P = 31
-
-# --- rows of the reciprocal array inv (8, n+1): divisions are slow ------------
-INV_L0 = 0  # 1 / l0 (elements)
-INV_D0 = 1  # 1 / D0 (Voronoi points)
-INV_MASS = 2  # 1 / m (nodes)
-INV_I0, INV_I1, INV_I2 = 3, 4, 5  # 1 / inertia (elements)
-INV_IMIN = 6  # 1 / min(inertia) (elements)
-INV_NODE_LEN = 7  # unused spare row, kept 1
-N_INV = 8
 SMALL_ANGLE2 = 1e-4  # squared rotation per step below which `_small_angle` holds
-N_WORK = 11
-"""Rows of the scratch array work of `advance`: 0-1 the wall normal (ny, nz) at the
-nodes, 2-4 their friction moment, 5-7 the elements' lab-frame angular velocity,
-8-10 theta at the Voronoi points."""
 
-# --- integer parameters ip[...] ---------------------------------------------
-IP_MODE = 0
-IP_CLAMP = 1
-IP_NFIX_NODES = 2
-IP_NFIX_ELEMS = 3
-IP_TIP_GUIDED = 4  # 1: the tip node slides along x only (a guided end, MODE_FIXED)
-N_IP = 5
 MODE_INJECT = 0
 MODE_FIXED = 1
-
-# --- integer state ist[...] ---------------------------------------------------
-IS_IT = 0  # step counter; t = it * dt
-IS_IT_TOP = 1  # first step at which a free node reached the top (-1: not yet)
-IS_BAD = 2  # element index of a blow-up
-IS_NOUT = 3  # force samples written
-IS_NACC = 4  # steps accumulated in the current force bin
-IS_I0 = 5  # first computed node at the end of the call
-IS_TOP_NODE = 6  # node that reached the top first
-N_IS = 7
-
-# --- float accumulators acc[...] ---------------------------------------------
-A_PSUM = 0  # sum of P over the current bin
-A_MAX_PEN = 1  # largest penetration / dr so far
-A_BAD_STRAIN = 2  # strain found at a blow-up
-A_P_NOW = 3  # injection force at the last step
-N_ACC = 4
 
 # --- status returned by advance ----------------------------------------------
 OK = 0
 NON_FINITE = 1
 STRAIN = 2
 OUTPUT_FULL = 3
+
+# --- what `advance` works on: named tuples (numba types them by field) --------
+
+
+class Params(NamedTuple):
+    """Scalar parameters of `advance`, SI units. Make them with `sim.engine.state.
+    make_params` or `Params()._replace(...)` through `typed_params`: every field
+    must have its declared type (an int in a float field would make numba compile
+    another specialisation of the kernel)."""
+
+    dt: float = 0.0
+    gx: float = 0.0  # gravity, m/s^2
+    gy: float = 0.0
+    gz: float = 0.0
+    wall_on: bool = False  # the pipe wall is present
+    dr: float = 0.0  # radial clearance dr, m
+    k_wall: float = 0.0  # contact stiffness k of Eq. 20, N/m^2
+    c_wall: float = 0.0  # contact damping C of Eq. 17, N s/m^2
+    line_b: float = 0.0  # compliance B of Eq. 16, m^2/N (0: the linear law of Eq. 20)
+    mu_sa: float = 0.0  # friction: static / dynamic, axial / lateral
+    mu_da: float = 0.0
+    mu_sl: float = 0.0
+    mu_dl: float = 0.0
+    radius: float = 0.0  # rod radius r, m
+    el_len: float = 0.0  # reference element length l0 (uniform), m
+    v_inj: float = 0.0  # injection speed v, m/s (MODE_INJECT; < 0 withdraws)
+    z_inj: float = 0.0  # height of the injector line, m
+    imp_force: float = 0.0  # peak lateral perturbation per node, N
+    imp_decay: float = 1.0  # e-folding time of the perturbation, s
+    tau: float = 0.0  # Kelvin-Voigt retardation time, s
+    lab_damp: float = 0.0  # viscous damping against the lab, 1/s (validation only)
+    tip_fx: float = 0.0  # dead load on the tip node, N
+    tip_fy: float = 0.0
+    tip_fz: float = 0.0
+    vd_x: float = 0.0  # velocity of the fixed nodes (MODE_FIXED), m/s
+    vd_y: float = 0.0
+    vd_z: float = 0.0
+    z_top: float = math.inf  # height that counts as "reached the top of the pipe", m
+    max_strain: float = 0.5  # blow-up bound on |sigma|
+    force_rate: float = 1000.0  # rate of the force output, Hz
+    mode: int = MODE_INJECT
+    clamp: bool = True  # MODE_INJECT: Eq. 14 clamp (else pinned)
+    nfix_nodes: int = 0  # MODE_FIXED: nodes 0.. moving at (vd_x, vd_y, vd_z)
+    nfix_elems: int = 0  # MODE_FIXED: elements 0.. keeping their orientation
+    tip_guided: bool = False  # the tip node slides along x only (MODE_FIXED)
+
+
+class RodProps(NamedTuple):
+    """Reference geometry and material of a discretised rod of n elements
+    (`sim.engine.state.rod_props`), with the reciprocals the kernel needs."""
+
+    l0: np.ndarray  # (n,) reference element lengths, m
+    node_len: np.ndarray  # (n+1,) length of rod each node stands for, m
+    d0: np.ndarray  # (n-1,) reference Voronoi lengths, m
+    kappa0: np.ndarray  # (3, n-1) natural curvature in the material frame, 1/m
+    mass: np.ndarray  # (n+1,) node masses, kg
+    inertia: np.ndarray  # (3, n) (rho I, rho I, rho J) l0, kg m^2
+    shear_k: np.ndarray  # (3,) GA, GA, EA, N
+    bend_k: np.ndarray  # (3,) EI, EI, GJ, N m^2
+    inv_l0: np.ndarray  # (n,) 1 / l0
+    inv_d0: np.ndarray  # (n-1,) 1 / D0
+    inv_mass: np.ndarray  # (n+1,) 1 / m
+    inv_inertia: np.ndarray  # (3, n) 1 / inertia
+    inv_imin: np.ndarray  # (n,) 1 / min(inertia)
+
+    @property
+    def n_elements(self) -> int:
+        return int(self.l0.shape[0])
+
+
+class RodState(NamedTuple):
+    """Dynamic state: x, v (3, n+1) lab frame; q (3, 3, n); om (3, n) material frame."""
+
+    x: np.ndarray
+    v: np.ndarray
+    q: np.ndarray
+    om: np.ndarray
+
+    def copy(self) -> RodState:
+        return RodState(self.x.copy(), self.v.copy(), self.q.copy(), self.om.copy())
+
+
+class Counters(NamedTuple):
+    """What `advance` carries from one call to the next, each a 1-element array."""
+
+    it: np.ndarray  # int64: step counter; t = it * dt
+    length: np.ndarray  # float64: injected length l (MODE_INJECT), m
+    length0: np.ndarray  # float64: l when the present speed par.v_inj was set
+    it0: np.ndarray  # int64: the step at which it was set
+    it_top: np.ndarray  # int64: first step with a free node at the top (-1: not yet)
+    top_node: np.ndarray  # int64: the node that reached the top first
+    bad: np.ndarray  # int64: element index of a blow-up
+    bad_strain: np.ndarray  # float64: the strain found there
+    i0: np.ndarray  # int64: first computed node at the end of the call
+    n_out: np.ndarray  # int64: force samples written
+    n_acc: np.ndarray  # int64: steps accumulated in the current force bin
+    p_sum: np.ndarray  # float64: sum of P over the current bin
+    p_now: np.ndarray  # float64: injection force at the last step
+    max_pen: np.ndarray  # float64: largest wall penetration / dr so far
+    rng: np.ndarray  # uint64: splitmix64 stream of the imperfection
+
+
+class Scratch(NamedTuple):
+    """Per-step work arrays of `advance` (their contents do not carry over, except
+    the previous strains of Kelvin-Voigt damping)."""
+
+    force: np.ndarray  # (3, n+1) nodal force
+    torque: np.ndarray  # (3, n) element couple, material frame
+    normal: np.ndarray  # (n+1,) the wall's normal force on each node, N
+    wall_n: np.ndarray  # (2, n+1) the wall normal (ny, nz) at the nodes
+    fmom: np.ndarray  # (3, n+1) moment of each node's wall-friction impulse, lab frame
+    om_lab: np.ndarray  # (3, n+1) the elements' angular velocity, lab frame
+    theta: np.ndarray  # (3, n+1) rotation vector at the Voronoi points
+    sig_prev: np.ndarray  # (3, n) strains of the last step (Kelvin-Voigt)
+    kap_prev: np.ndarray  # (3, n-1) curvatures of the last step (Kelvin-Voigt)
+
+
+class Output(NamedTuple):
+    """The force-rate output: per bin of 1 / force_rate the mean injection force
+    P (compressive > 0), and at the bin's end the injected length and tip x."""
+
+    force: np.ndarray
+    length: np.ndarray
+    tip: np.ndarray
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST)
@@ -278,67 +345,44 @@ def _rotate_by(
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
 def advance(
-    x: np.ndarray,
-    v: np.ndarray,
-    q: np.ndarray,
-    om: np.ndarray,
-    l0: np.ndarray,
-    node_len: np.ndarray,
-    d0: np.ndarray,
-    kappa0: np.ndarray,
-    mass: np.ndarray,
-    inertia: np.ndarray,
-    inv: np.ndarray,
-    shear_k: np.ndarray,
-    bend_k: np.ndarray,
-    p: np.ndarray,
-    ip: np.ndarray,
-    rng: np.ndarray,
-    ist: np.ndarray,
-    acc: np.ndarray,
-    sig_prev: np.ndarray,
-    kap_prev: np.ndarray,
-    force: np.ndarray,
-    torque: np.ndarray,
-    normal: np.ndarray,
-    work: np.ndarray,
-    out_p: np.ndarray,
-    out_l: np.ndarray,
-    out_tip: np.ndarray,
+    st: RodState,
+    rod: RodProps,
+    par: Params,
+    cnt: Counters,
+    scr: Scratch,
+    out: Output,
     it_end: int,
 ) -> int:
-    """Run steps until ``ist[IS_IT] == it_end``; return a status code (OK, ...).
+    """Run steps until ``cnt.it[0] == it_end``; return a status code (OK, ...).
 
-    Shapes: x, v (3, n+1); q (3, 3, n); om (3, n); l0 (n,); node_len, mass
-    (n+1,); d0 (n-1,); kappa0 (3, n-1); inertia (3, n) (rho I1 l0, rho I2 l0,
-    rho J l0); inv (8, n+1) reciprocals (see `INV_*`); shear_k (GA, GA, EA);
-    bend_k (EI, EI, GJ); force (3, n+1), torque (3, n), work (N_WORK, n+1) are
-    scratch; normal (n+1,) gets the wall's normal force on each node. The force
-    output (1 / p[P_FORCE_RATE] bins, mean of the per-step injection force) goes
-    to out_p, out_l (injected length) and out_tip (tip x) at the end of each bin.
+    Shapes in `RodState`, `RodProps`, `Scratch`. In MODE_INJECT the injected
+    length ``cnt.length`` grows by ``par.v_inj * dt`` each step (shrinks when
+    it is negative). The force output (1 / par.force_rate bins, mean of the
+    per-step injection force) goes to `out` at the end of each bin.
     """
-    n = l0.shape[0]
-    dt = p[P_DT]
-    dr = p[P_DR]
-    r = p[P_RADIUS]
-    tau = p[P_TAU]
-    lab_damp = p[P_LAB_DAMP]
-    max_strain = p[P_MAX_STRAIN]
-    contact_on = p[P_CONTACT_ON] > 0.5
-    el_len = p[P_EL_LEN]
-    mode = ip[IP_MODE]
-    clamp = ip[IP_CLAMP]
-    steps_per_s = p[P_FORCE_RATE]
-    n_out = out_p.shape[0]
+    x, v, q, om = st.x, st.v, st.q, st.om
+    force, normal = scr.force, scr.normal
+    n = rod.l0.shape[0]
+    dt = par.dt
+    dr = par.dr
+    lab_damp = par.lab_damp
+    contact_on = par.wall_on
+    el_len = par.el_len
+    mode = par.mode
+    clamp = par.clamp
+    steps_per_s = par.force_rate
+    n_out = out.force.shape[0]
     dr2 = dr * dr
 
-    it = ist[IS_IT]
+    it = cnt.it[0]
+    length = cnt.length[0]
     i0 = 0
     while it < it_end:
         t = it * dt
         # --- the injector (Eq. 14) or the fixed end ------------------------
         if mode == MODE_INJECT:
-            length = p[P_L_START] + p[P_V_INJ] * t
+            # l = l(start of this speed) + v (t - its start): exact for a constant v
+            length = cnt.length0[0] + par.v_inj * ((it - cnt.it0[0]) * dt)
             j = int(math.floor(n - length / el_len))
             if j < 0:
                 j = 0
@@ -346,20 +390,20 @@ def advance(
                 j = n - 1
             i0 = j
             nf = 1  # free nodes and elements from nf, ef on (counted from i0)
-            ef = 1 if clamp == 1 else 0
+            ef = 1 if clamp else 0
             eps = 0.0
             if j + 2 <= n:
                 dx0 = x[0, j + 2] - x[0, j + 1]
                 dx1 = x[1, j + 2] - x[1, j + 1]
                 dx2 = x[2, j + 2] - x[2, j + 1]
-                eps = math.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2) / l0[j + 1] - 1.0
+                eps = math.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2) / rod.l0[j + 1] - 1.0
             x[0, j] = (length - (n - j) * el_len) * (1.0 + eps)
             x[1, j] = 0.0
-            x[2, j] = p[P_Z_INJ]
-            v[0, j] = p[P_V_INJ] * (1.0 + eps)
+            x[2, j] = par.z_inj
+            v[0, j] = par.v_inj * (1.0 + eps)
             v[1, j] = 0.0
             v[2, j] = 0.0
-            if clamp == 1:  # Eq. 14: straight, no angular velocity
+            if clamp:  # Eq. 14: straight, no angular velocity
                 for a in range(3):
                     for b in range(3):
                         q[a, b, j] = 0.0
@@ -370,10 +414,9 @@ def advance(
             else:  # pinned: the straddling element tilts freely but does not spin
                 om[2, j] = 0.0
         else:
-            length = 0.0
             i0 = 0
-            nf = ip[IP_NFIX_NODES]
-            ef = ip[IP_NFIX_ELEMS]
+            nf = par.nfix_nodes
+            ef = par.nfix_elems
 
         # Views from the first computed node on: the indices below count from i0,
         # which lets LLVM drop numba's negative-index checks.
@@ -384,87 +427,89 @@ def advance(
         nrm = normal[i0:]
 
         # --- elastic forces (Eqs. 11-12) ---------------------------------------
-        bad, big, p_now = _elastic_forces(
-            i0, m, nf, x, q, inv, kappa0, shear_k, bend_k, tau, dt, max_strain,
-            sig_prev, kap_prev, force, torque, work,
-        )  # fmt: skip
+        bad, big, p_now = _elastic_forces(i0, m, nf, st, rod, par, scr)
         if bad >= 0:
-            ist[IS_IT] = it
-            ist[IS_BAD] = bad
-            ist[IS_I0] = i0
-            acc[A_BAD_STRAIN] = big
+            cnt.it[0] = it
+            cnt.length[0] = length
+            cnt.bad[0] = bad
+            cnt.i0[0] = i0
+            cnt.bad_strain[0] = big
             return NON_FINITE if not math.isfinite(big) else STRAIN
 
         # --- external forces on free nodes, trial velocities ---------------
         # imperfection (section 4.2): a lateral force on one random free node per
         # step, +-imp sqrt(free nodes), so that each node gets on average the
         # impulse variance of +-imp every step; decays as exp(-t / tau)
-        imp = p[P_IMP_FORCE]
+        imp = par.imp_force
         i_imp = -1
         f_imp = 0.0
         if imp > 0.0:
             span = m + 1 - nf
             if span > 0:
-                i_imp = nf + min(int(_rand(rng) * span), span - 1)
-                f_imp = imp * math.sqrt(span) * math.exp(-t / p[P_IMP_DECAY])
-                f_imp *= 2.0 * _rand(rng) - 1.0
+                i_imp = nf + min(int(_rand(cnt.rng) * span), span - 1)
+                f_imp = imp * math.sqrt(span) * math.exp(-t / par.imp_decay)
+                f_imp *= 2.0 * _rand(cnt.rng) - 1.0
         if i_imp >= 0:
             fs[1][i_imp] += f_imp
-        fs[0][m] += p[P_TIP_FX]
-        fs[1][m] += p[P_TIP_FY]
-        fs[2][m] += p[P_TIP_FZ]
+        fs[0][m] += par.tip_fx
+        fs[1][m] += par.tip_fy
+        fs[2][m] += par.tip_fz
         for i in range(nf):
             nrm[i] = 0.0
-        _push(i0 + nf, n, contact_on, x, v, force, mass, inv, node_len, normal, work, p)
+        _push(i0 + nf, n, st, rod, par, scr)
         if contact_on:  # the deepest penetration, and the first node at the top
             rr2_max = 0.0
             for i in range(nf, m + 1):
                 rr2_max = max(rr2_max, xs[1][i] ** 2 + xs[2][i] ** 2)
-            if rr2_max > dr2 and math.sqrt(rr2_max) - dr > acc[A_MAX_PEN] * dr:
-                acc[A_MAX_PEN] = (math.sqrt(rr2_max) - dr) / dr
-            if ist[IS_IT_TOP] < 0:
+            if rr2_max > dr2 and math.sqrt(rr2_max) - dr > cnt.max_pen[0] * dr:
+                cnt.max_pen[0] = (math.sqrt(rr2_max) - dr) / dr
+            if cnt.it_top[0] < 0:
                 for i in range(max(nf, 2), m + 1):
-                    if xs[2][i] > p[P_Z_TOP]:
-                        ist[IS_IT_TOP] = it
-                        ist[IS_TOP_NODE] = i0 + i
+                    if xs[2][i] > par.z_top:
+                        cnt.it_top[0] = it
+                        cnt.top_node[0] = i0 + i
                         break
 
         # --- angular momentum (Eq. 12) in the material frame ---------------
-        _spin(i0, ef, m, contact_on, lab_damp, dt, om, torque, inertia, inv, q, work)
+        _spin(i0, ef, m, contact_on, lab_damp, dt, st, rod, scr)
 
         # --- Coulomb friction (Eqs. 18-19) as a velocity projection, then the
         # positions and directors
-        guided = mode == MODE_FIXED and ip[IP_TIP_GUIDED] == 1
-        _friction_and_move(i0, nf, ef, m, contact_on, guided, normal, work, x, v, inv, r, dt, p)
+        guided = mode == MODE_FIXED and par.tip_guided
+        _friction_and_move(i0, nf, ef, m, contact_on, guided, st, rod, par, scr)
         if mode == MODE_FIXED:
             for i in range(nf):
-                vs[0][i] = p[P_VD_X]
-                vs[1][i] = p[P_VD_Y]
-                vs[2][i] = p[P_VD_Z]
+                vs[0][i] = par.vd_x
+                vs[1][i] = par.vd_y
+                vs[2][i] = par.vd_z
                 xs[0][i] += dt * vs[0][i]
                 xs[1][i] += dt * vs[1][i]
                 xs[2][i] += dt * vs[2][i]
-        _turn(i0, ef, m, contact_on, work, om, q, inv, dt)
+        _turn(i0, ef, m, contact_on, dt, st, rod, scr)
 
         # --- force output: mean of P over each bin ---------------------------
         it += 1
-        acc[A_PSUM] += p_now
-        acc[A_P_NOW] = p_now
-        ist[IS_NACC] += 1
-        if int(it * dt * steps_per_s) > ist[IS_NOUT]:
-            k_out = ist[IS_NOUT]
+        if mode == MODE_INJECT:
+            length = cnt.length0[0] + par.v_inj * ((it - cnt.it0[0]) * dt)
+        cnt.p_sum[0] += p_now
+        cnt.p_now[0] = p_now
+        cnt.n_acc[0] += 1
+        if int(it * dt * steps_per_s) > cnt.n_out[0]:
+            k_out = cnt.n_out[0]
             if k_out >= n_out:
-                ist[IS_IT] = it
-                ist[IS_I0] = i0
+                cnt.it[0] = it
+                cnt.length[0] = length
+                cnt.i0[0] = i0
                 return OUTPUT_FULL
-            out_p[k_out] = acc[A_PSUM] / ist[IS_NACC]
-            out_l[k_out] = p[P_L_START] + p[P_V_INJ] * it * dt if mode == MODE_INJECT else 0.0
-            out_tip[k_out] = x[0, n]
-            ist[IS_NOUT] = k_out + 1
-            acc[A_PSUM] = 0.0
-            ist[IS_NACC] = 0
-    ist[IS_IT] = it
-    ist[IS_I0] = i0
+            out.force[k_out] = cnt.p_sum[0] / cnt.n_acc[0]
+            out.length[k_out] = length if mode == MODE_INJECT else 0.0
+            out.tip[k_out] = x[0, n]
+            cnt.n_out[0] = k_out + 1
+            cnt.p_sum[0] = 0.0
+            cnt.n_acc[0] = 0
+    cnt.it[0] = it
+    cnt.length[0] = length
+    cnt.i0[0] = i0
     return OK
 
 
@@ -557,25 +602,9 @@ def _bend(
     return -b0 + c0, -b1 + c1, -b2 + c2
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST, **_NO_NRT)
 def _elastic_forces(
-    i0: int,
-    m: int,
-    nf: int,
-    x: np.ndarray,
-    q: np.ndarray,
-    inv: np.ndarray,
-    kappa0: np.ndarray,
-    shear_k: np.ndarray,
-    bend_k: np.ndarray,
-    tau: float,
-    dt: float,
-    max_strain: float,
-    sig_prev: np.ndarray,
-    kap_prev: np.ndarray,
-    force: np.ndarray,
-    torque: np.ndarray,
-    work: np.ndarray,
+    i0: int, m: int, nf: int, st: RodState, rod: RodProps, par: Params, scr: Scratch
 ) -> tuple[int, float, float]:
     """Elastic forces on nodes i0.. and torques on elements i0.. (Eqs. 11-12).
 
@@ -584,11 +613,15 @@ def _elastic_forces(
     its nf driven nodes, i.e. the one across the injector). Every loop runs
     over views from i0, from 0, branch-free: LLVM vectorises them.
     """
+    x, q, inv_l0_all = st.x, st.q, rod.inv_l0
+    force, torque, sig_prev, kap_prev = scr.force, scr.torque, scr.sig_prev, scr.kap_prev
+    shear_k, bend_k, kappa0 = rod.shear_k, rod.bend_k, rod.kappa0
+    max_strain = par.max_strain
     stiff = (shear_k[0], shear_k[1], shear_k[2])
-    kv = tau / dt
+    kv = par.tau / par.dt
     xs = (x[0, i0:], x[1, i0:], x[2, i0:])
     qs = _director_rows(q, i0)
-    inv_l0 = inv[INV_L0, i0:]
+    inv_l0 = inv_l0_all[i0:]
     fs = (force[0, i0:], force[1, i0:], force[2, i0:])
     ts = (torque[0, i0:], torque[1, i0:], torque[2, i0:])
     fp = (0.0, 0.0, 0.0)
@@ -618,8 +651,8 @@ def _elastic_forces(
 
     # bending and twist at the Voronoi points k (elements k, k+1): theta from
     # Q_{k+1} Q_k^T, kappa = theta / D0, q = G (kappa - kappa0) (plus kv G
-    # d(kappa), Kelvin-Voigt) with q' + kappa x q (Eq. 12); theta in work rows 8-10
-    th = (work[8, i0:], work[9, i0:], work[10, i0:])
+    # d(kappa), Kelvin-Voigt) with q' + kappa x q (Eq. 12); theta in scr.theta
+    th = (scr.theta[0, i0:], scr.theta[1, i0:], scr.theta[2, i0:])
     nv = m - 1
     n_large = 0
     for k in range(nv):
@@ -629,7 +662,7 @@ def _elastic_forces(
         for k in range(nv):
             th[0][k], th[1][k], th[2][k], _ = _rot_log(qs, k, k + 1, True)
     kap0 = (kappa0[0, i0:], kappa0[1, i0:], kappa0[2, i0:])
-    inv_d0 = inv[INV_D0, i0:]
+    inv_d0 = rod.inv_d0[i0:]
     bk = (bend_k[0], bend_k[1], bend_k[2])
     cp = (0.0, 0.0, 0.0)  # torque on element k from the Voronoi point k-1
     if kv > 0.0:
@@ -645,35 +678,24 @@ def _elastic_forces(
     return -1, 0.0, p_now
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
-def _push(
-    f: int,
-    n: int,
-    contact_on: bool,
-    x: np.ndarray,
-    v: np.ndarray,
-    force: np.ndarray,
-    mass: np.ndarray,
-    inv: np.ndarray,
-    node_len: np.ndarray,
-    normal: np.ndarray,
-    work: np.ndarray,
-    p: np.ndarray,
-) -> None:
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST, **_NO_NRT)
+def _push(f: int, n: int, st: RodState, rod: RodProps, par: Params, scr: Scratch) -> None:
     """Trial velocities of the free nodes f .. n under the force array, gravity,
     lab damping and the wall (Eqs. 15-17 with Eq. 20, or Eq. 16 where
-    p[P_LINE_B] > 0); the wall's normal force to normal, its normal (ny, nz) to
-    work rows 0-1. Branch-free over views from f: LLVM vectorises the linear law."""
+    par.line_b > 0); the wall's normal force to scr.normal, its normal (ny, nz)
+    to scr.wall_n. Branch-free over views from f: LLVM vectorises the linear law."""
+    x, v, force = st.x, st.v, scr.force
     xs = (x[1, f:], x[2, f:])
     vs = (v[0, f:], v[1, f:], v[2, f:])
     fs = (force[0, f:], force[1, f:], force[2, f:])
-    mass_v = mass[f:]
-    inv_m = inv[INV_MASS, f:]
-    len_v = node_len[f:]
-    nrm = normal[f:]
-    wall = (work[0, f:], work[1, f:])
-    g = (p[P_GX], p[P_GY], p[P_GZ])
-    c = (p[P_DT], p[P_DR], p[P_K], p[P_C], p[P_LAB_DAMP], p[P_LINE_B])
+    mass_v = rod.mass[f:]
+    inv_m = rod.inv_mass[f:]
+    len_v = rod.node_len[f:]
+    nrm = scr.normal[f:]
+    wall = (scr.wall_n[0, f:], scr.wall_n[1, f:])
+    g = (par.gx, par.gy, par.gz)
+    c = (par.dt, par.dr, par.k_wall, par.c_wall, par.lab_damp, par.line_b)
+    contact_on = par.wall_on
     if c[5] > 0.0:
         for i in range(n + 1 - f):
             _push_node(i, xs, vs, fs, mass_v, inv_m, len_v, nrm, wall, g, c, contact_on, True)
@@ -725,7 +747,7 @@ def _push_node(
     vs[2][i] += h * fz
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST, **_NO_NRT)
 def _spin(
     i0: int,
     ef: int,
@@ -733,23 +755,21 @@ def _spin(
     contact_on: bool,
     lab_damp: float,
     dt: float,
-    om: np.ndarray,
-    torque: np.ndarray,
-    inertia: np.ndarray,
-    inv: np.ndarray,
-    q: np.ndarray,
-    work: np.ndarray,
+    st: RodState,
+    rod: RodProps,
+    scr: Scratch,
 ) -> None:
     """Trial angular velocities of the free elements from i0 + ef on (Eq. 12,
-    material frame), and with a wall their lab-frame values (work rows 5-7) for
+    material frame), and with a wall their lab-frame values (scr.om_lab) for
     the friction pass; over views from the first free element (vectorised)."""
     f = i0 + ef
+    om, torque, inertia, inv_i = st.om, scr.torque, rod.inertia, rod.inv_inertia
     oms = (om[0, f:], om[1, f:], om[2, f:])
     ts = (torque[0, f:], torque[1, f:], torque[2, f:])
     iner = (inertia[0, f:], inertia[1, f:], inertia[2, f:])
-    inv_is = (inv[INV_I0, f:], inv[INV_I1, f:], inv[INV_I2, f:])
-    qs = _director_rows(q, f)
-    was = (work[5, f:], work[6, f:], work[7, f:])
+    inv_is = (inv_i[0, f:], inv_i[1, f:], inv_i[2, f:])
+    qs = _director_rows(st.q, f)
+    was = (scr.om_lab[0, f:], scr.om_lab[1, f:], scr.om_lab[2, f:])
     for e in range(i0 + m - f):
         w0, w1, w2 = oms[0][e], oms[1][e], oms[2][e]
         j0, j1, j2 = iner[0][e], iner[1][e], iner[2][e]
@@ -776,7 +796,7 @@ def _spin(
             was[2][e] = qs[2][e] * w0 + qs[5][e] * w1 + qs[8][e] * w2
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST, **_NO_NRT)
 def _friction_and_move(
     i0: int,
     nf: int,
@@ -784,32 +804,30 @@ def _friction_and_move(
     m: int,
     contact_on: bool,
     guided: bool,
-    normal: np.ndarray,
-    work: np.ndarray,
-    x: np.ndarray,
-    v: np.ndarray,
-    inv: np.ndarray,
-    r: float,
-    dt: float,
-    p: np.ndarray,
+    st: RodState,
+    rod: RodProps,
+    par: Params,
+    scr: Scratch,
 ) -> None:
     """The free nodes i0 + nf .. i0 + m: friction impulse (`_friction_impulse`,
     every node's from the trial state: Jacobi), new velocity and position. The
     impulse's moment r n x J (Eq. 19), shared by the node's free elements, goes
-    to work rows 2-4 for `_turn`; driven nodes give none."""
-    mus = (p[P_MU_SA], p[P_MU_DA], p[P_MU_SL], p[P_MU_DL])
+    to scr.fmom for `_turn`; driven nodes give none."""
+    x, v, fmom = st.x, st.v, scr.fmom
+    r, dt = par.radius, par.dt
+    mus = (par.mu_sa, par.mu_da, par.mu_sl, par.mu_dl)
     n = i0 + m
     for i in range(i0, i0 + nf):
-        work[2, i] = 0.0
-        work[3, i] = 0.0
-        work[4, i] = 0.0
+        fmom[0, i] = 0.0
+        fmom[1, i] = 0.0
+        fmom[2, i] = 0.0
     if contact_on:
         # nodes i0 + lo .. n - 1 have free elements on both sides
         lo = min(max(nf, ef + 1), m)
         for i in range(i0 + nf, i0 + lo):
-            _friction_node(i, i0 + ef, n, normal, work, v, inv, r, dt, mus)
-        _friction_interior(i0 + lo, n, normal, work, v, inv, r, dt, mus)
-        _friction_node(n, i0 + ef, n, normal, work, v, inv, r, dt, mus)
+            _friction_node(i, i0 + ef, n, st, rod, scr, r, dt, mus)
+        _friction_interior(i0 + lo, n, st, rod, scr, r, dt, mus)
+        _friction_node(n, i0 + ef, n, st, rod, scr, r, dt, mus)
     if guided:
         v[1, n] = 0.0
         v[2, n] = 0.0
@@ -827,16 +845,16 @@ def _friction_node(
     i: int,
     e_first: int,
     n: int,
-    normal: np.ndarray,
-    work: np.ndarray,
-    v: np.ndarray,
-    inv: np.ndarray,
+    st: RodState,
+    rod: RodProps,
+    scr: Scratch,
     r: float,
     dt: float,
     mus: tuple[float, float, float, float],
 ) -> None:
     """Friction at node i with or without free elements on either side (the
     ends of the computed rod); elements e_first .. n-1 are free."""
+    v, wl, imin, normal = st.v, scr.om_lab, rod.inv_imin, scr.normal
     has_a = i - 1 >= e_first
     has_b = i >= e_first and i < n
     share = 1.0
@@ -844,28 +862,28 @@ def _friction_node(
     wx = wy = wz = 0.0  # the cross-section's angular velocity
     if has_a and has_b:
         share = 0.5
-        wx = 0.5 * (work[5, i - 1] + work[5, i])
-        wy = 0.5 * (work[6, i - 1] + work[6, i])
-        wz = 0.5 * (work[7, i - 1] + work[7, i])
-        c_rot = 0.25 * (inv[INV_IMIN, i - 1] + inv[INV_IMIN, i])
+        wx = 0.5 * (wl[0, i - 1] + wl[0, i])
+        wy = 0.5 * (wl[1, i - 1] + wl[1, i])
+        wz = 0.5 * (wl[2, i - 1] + wl[2, i])
+        c_rot = 0.25 * (imin[i - 1] + imin[i])
     elif has_a:
-        wx, wy, wz = work[5, i - 1], work[6, i - 1], work[7, i - 1]
-        c_rot = inv[INV_IMIN, i - 1]
+        wx, wy, wz = wl[0, i - 1], wl[1, i - 1], wl[2, i - 1]
+        c_rot = imin[i - 1]
     elif has_b:
-        wx, wy, wz = work[5, i], work[6, i], work[7, i]
-        c_rot = inv[INV_IMIN, i]
+        wx, wy, wz = wl[0, i], wl[1, i], wl[2, i]
+        c_rot = imin[i]
     else:
         share = 0.0
-    ny, nz = work[0, i], work[1, i]
+    ny, nz = scr.wall_n[0, i], scr.wall_n[1, i]
     jx, jy, jz = _friction_impulse(
-        v[0, i], v[1, i], v[2, i], ny, nz, wx, wy, wz, normal[i] * dt, inv[INV_MASS, i],
+        v[0, i], v[1, i], v[2, i], ny, nz, wx, wy, wz, normal[i] * dt, rod.inv_mass[i],
         2.0 * c_rot, r, mus[0], mus[1], mus[2], mus[3],
     )  # fmt: skip
     rs = r * share
-    work[2, i] = rs * (ny * jz - nz * jy)
-    work[3, i] = rs * (nz * jx)
-    work[4, i] = rs * (-ny * jx)
-    h = inv[INV_MASS, i]
+    scr.fmom[0, i] = rs * (ny * jz - nz * jy)
+    scr.fmom[1, i] = rs * (nz * jx)
+    scr.fmom[2, i] = rs * (-ny * jx)
+    h = rod.inv_mass[i]
     v[0, i] += jx * h
     v[1, i] += jy * h
     v[2, i] += jz * h
@@ -875,23 +893,23 @@ def _friction_node(
 def _friction_interior(
     f: int,
     end: int,
-    normal: np.ndarray,
-    work: np.ndarray,
-    v: np.ndarray,
-    inv: np.ndarray,
+    st: RodState,
+    rod: RodProps,
+    scr: Scratch,
     r: float,
     dt: float,
     mus: tuple[float, float, float, float],
 ) -> None:
     """`_friction_node` for the nodes f .. end-1 (free elements on both sides),
     branch-free over views from f, so that LLVM vectorises it."""
-    nrm = normal[f:]
-    wall = (work[0, f:], work[1, f:])
-    fmom = (work[2, f:], work[3, f:], work[4, f:])
-    was = (work[5, f - 1 :], work[6, f - 1 :], work[7, f - 1 :])  # element i-1 at [i]
+    v, w = st.v, scr.om_lab
+    nrm = scr.normal[f:]
+    wall = (scr.wall_n[0, f:], scr.wall_n[1, f:])
+    fmom = (scr.fmom[0, f:], scr.fmom[1, f:], scr.fmom[2, f:])
+    was = (w[0, f - 1 :], w[1, f - 1 :], w[2, f - 1 :])  # element i-1 at [i]
     vs = (v[0, f:], v[1, f:], v[2, f:])
-    inv_m = inv[INV_MASS, f:]
-    imin = inv[INV_IMIN, f - 1 :]
+    inv_m = rod.inv_mass[f:]
+    imin = rod.inv_imin[f - 1 :]
     for i in range(end - f):
         ny = wall[0][i]
         nz = wall[1][i]
@@ -913,27 +931,20 @@ def _friction_interior(
         vs[2][i] += jz * h
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST, **_NO_NRT)
 def _turn(
-    i0: int,
-    ef: int,
-    m: int,
-    contact_on: bool,
-    work: np.ndarray,
-    om: np.ndarray,
-    q: np.ndarray,
-    inv: np.ndarray,
-    dt: float,
+    i0: int, ef: int, m: int, contact_on: bool, dt: float, st: RodState, rod: RodProps, scr: Scratch
 ) -> None:
-    """The free elements from i0 + ef on take their nodes' friction moments (work
-    rows 2-4) and rotate, Q <- exp(-dt [om]x) Q. Every loop runs over views
+    """The free elements from i0 + ef on take their nodes' friction moments
+    (scr.fmom) and rotate, Q <- exp(-dt [om]x) Q. Every loop runs over views
     from its first index, from 0: that lets LLVM vectorise it."""
     f = i0 + ef  # first free element
     ne = i0 + m - f  # free elements
-    fmom = (work[2, f:], work[3, f:], work[4, f:])
+    om, inv_i = st.om, rod.inv_inertia
+    fmom = (scr.fmom[0, f:], scr.fmom[1, f:], scr.fmom[2, f:])
     oms = (om[0, f:], om[1, f:], om[2, f:])
-    qs = _director_rows(q, f)
-    inv_is = (inv[INV_I0, f:], inv[INV_I1, f:], inv[INV_I2, f:])
+    qs = _director_rows(st.q, f)
+    inv_is = (inv_i[0, f:], inv_i[1, f:], inv_i[2, f:])
     if contact_on:
         for e in range(ne):
             tx = fmom[0][e] + fmom[0][e + 1]

@@ -41,7 +41,7 @@ from sim.engine.events import (
 )
 from sim.engine.result import Events, SimResult
 from sim.engine.stability import choose_dt, contact_damping_ratio, step_limit
-from sim.engine.state import RodProps, Stepper, default_params, rod_props, straight_state
+from sim.engine.state import Params, RodProps, Stepper, make_params, rod_props, straight_state
 from sim.errors import ConfigError, SimulationError
 from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
@@ -80,36 +80,37 @@ def resting_sink_m(case: Case) -> float:
     return w / k
 
 
-def build_params(case: Case, dt: float, l_start: float) -> np.ndarray:
-    """The kernel's parameter vector for an injection of `case`."""
+def build_params(case: Case, dt: float) -> Params:
+    """The kernel's parameters for an injection of `case`."""
     rod, num, fr = case.rod, case.numerics, case.friction
-    p = default_params()
-    p[K.P_DT] = dt
     a = case.pipe.inclination_rad
-    p[K.P_GX] = -G_STANDARD * math.sin(a)
-    p[K.P_GZ] = -G_STANDARD * math.cos(a)
-    p[K.P_DR] = case.dr_m
     k = case.contact_stiffness_n_m2
-    p[K.P_K] = k
-    p[K.P_C] = 2 * contact_damping_ratio(num.restitution) * math.sqrt(k * rod.mass_per_length)
-    p[K.P_LINE_B] = line_contact_compliance(case) if num.contact_law == "line" else 0.0
-    p[K.P_MU_SA] = fr.mu_static_axial
-    p[K.P_MU_DA] = fr.mu_dynamic_axial
-    p[K.P_MU_SL] = fr.mu_static_lateral
-    p[K.P_MU_DL] = fr.mu_dynamic_lateral
-    p[K.P_RADIUS] = rod.radius_m
-    p[K.P_V_INJ] = case.injection.speed_m_s
-    p[K.P_L_START] = l_start
-    p[K.P_Z_INJ] = -(case.dr_m + resting_sink_m(case))
-    p[K.P_IMP_FORCE] = num.imperfection * rod.weight_per_length * num.element_length_m
-    p[K.P_IMP_DECAY] = num.imperfection_decay_s
-    p[K.P_TAU] = num.material_damping_s
-    p[K.P_Z_TOP] = num.top_height_fraction * case.dr_m
-    p[K.P_MAX_STRAIN] = num.max_strain
-    p[K.P_FORCE_RATE] = num.force_rate_hz
-    p[K.P_CONTACT_ON] = 1.0
-    p[K.P_EL_LEN] = num.element_length_m
-    return p
+    return make_params(
+        dt=dt,
+        gx=-G_STANDARD * math.sin(a),
+        gz=-G_STANDARD * math.cos(a),
+        wall_on=True,
+        dr=case.dr_m,
+        k_wall=k,
+        c_wall=2 * contact_damping_ratio(num.restitution) * math.sqrt(k * rod.mass_per_length),
+        line_b=line_contact_compliance(case) if num.contact_law == "line" else 0.0,
+        mu_sa=fr.mu_static_axial,
+        mu_da=fr.mu_dynamic_axial,
+        mu_sl=fr.mu_static_lateral,
+        mu_dl=fr.mu_dynamic_lateral,
+        radius=rod.radius_m,
+        el_len=num.element_length_m,
+        v_inj=case.injection.speed_m_s,
+        z_inj=-(case.dr_m + resting_sink_m(case)),
+        imp_force=num.imperfection * rod.weight_per_length * num.element_length_m,
+        imp_decay=num.imperfection_decay_s,
+        tau=num.material_damping_s,
+        z_top=num.top_height_fraction * case.dr_m,
+        max_strain=num.max_strain,
+        force_rate=num.force_rate_hz,
+        mode=K.MODE_INJECT,
+        clamp=num.injector == "clamped",
+    )
 
 
 MAX_ELEMENTS = 200_000
@@ -143,7 +144,7 @@ def _upstream_line(x: np.ndarray, i0: int, length: float, el: float, n: int, z: 
 
 
 def _blow_up(case: Case, stepper: Stepper, status: int, length: float) -> SimulationError:
-    e = int(stepper.ist[K.IS_BAD])
+    e = int(stepper.counters.bad[0])
     n = stepper.props.n_elements
     el = case.numerics.element_length_m
     x = stepper.state.x
@@ -154,7 +155,7 @@ def _blow_up(case: Case, stepper: Stepper, status: int, length: float) -> Simula
     what = (
         "non-finite state"
         if status == K.NON_FINITE
-        else f"strain {stepper.acc[K.A_BAD_STRAIN]:.3g} beyond numerics.max_strain = "
+        else f"strain {stepper.counters.bad_strain[0]:.3g} beyond numerics.max_strain = "
         f"{case.numerics.max_strain:g}"
     )
     return SimulationError(
@@ -210,13 +211,10 @@ def simulate(
     _check_size(case, n, max_time)
 
     props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
-    p = build_params(case, dt, l_start)
-    z_inj = float(p[K.P_Z_INJ])
+    p = build_params(case, dt)
+    z_inj = p.z_inj
     state = straight_state(props, (l_start - n * el, 0.0, z_inj))
-    ip = np.zeros(K.N_IP, dtype=np.int64)
-    ip[K.IP_MODE] = K.MODE_INJECT
-    ip[K.IP_CLAMP] = 1 if num.injector == "clamped" else 0
-    stepper = Stepper(props, state, p, ip, seed=num.seed, n_out=n_out)
+    stepper = Stepper(props, state, p, seed=num.seed, n_out=n_out, length_m=l_start)
 
     snap_t: list[float] = []
     snap_l: list[float] = []
@@ -227,7 +225,7 @@ def simulate(
 
     def snapshot(length: float) -> None:
         x = state.x.copy()
-        i0 = int(stepper.ist[K.IS_I0]) if stepper.it > 0 else n - START_ELEMENTS
+        i0 = stepper.i0 if stepper.it > 0 else n - START_ELEMENTS
         _upstream_line(x, i0, length, el, n, z_inj)
         snap_t.append(stepper.t_s)
         snap_l.append(length)
@@ -248,28 +246,29 @@ def simulate(
     contact_info: tuple[float, int, int] | None = None
     l_tip: float | None = None
     top_checks = 0
-    z_top = float(p[K.P_Z_TOP])
+    z_top = p.z_top
     reason = "max_time"
     element_steps = 0
     try:
         while True:
-            length = l_start + v * stepper.t_s
+            length = stepper.length
             if stepper.it >= math.ceil(k_snap * steps_per_snap):
                 snapshot(length)
                 k_snap += 1
             it_end = min(math.ceil(k_snap * steps_per_snap), stepper.it + steps_per_check, it_max)
-            i_before = int(stepper.ist[K.IS_I0]) if stepper.it > 0 else n - START_ELEMENTS
+            i_before = stepper.i0 if stepper.it > 0 else n - START_ELEMENTS
             steps = it_end - stepper.it
             status = stepper.advance(it_end)
             element_steps += steps * (n - i_before)
-            length = l_start + v * stepper.t_s
+            length = stepper.length
             if status in (K.NON_FINITE, K.STRAIN):
                 raise _blow_up(case, stepper, status, length)
             if status == K.OUTPUT_FULL:
                 reason = "max_time"
                 break
-            i0 = int(stepper.ist[K.IS_I0])
-            if t_h is None and stepper.ist[K.IS_IT_TOP] >= 0:
+            i0 = stepper.i0
+            cnt = stepper.counters
+            if t_h is None and cnt.it_top[0] >= 0:
                 # a candidate: confirmed once a free node is still at the top at
                 # TOP_PERSIST_CHECKS checks in a row (a hop across a small gap is not
                 # a helix); otherwise the kernel looks again
@@ -277,9 +276,9 @@ def simulate(
                     top_checks += 1
                 else:
                     top_checks = 0
-                    stepper.ist[K.IS_IT_TOP] = -1
+                    cnt.it_top[0] = -1
                 if top_checks >= TOP_PERSIST_CHECKS:
-                    t_h = int(stepper.ist[K.IS_IT_TOP]) * dt
+                    t_h = int(cnt.it_top[0]) * dt
                     l_h = l_start + v * t_h
             if l_h is not None and l_self is None:
                 touching, dist, a, b = self_contact(state.x, i0, rod.diameter_m, dr, el)
@@ -287,8 +286,9 @@ def simulate(
                     l_self = length
                     contact_info = (dist, a, b)
             if l_h is not None and l_tip is None:
-                k_out = int(stepper.ist[K.IS_NOUT])
-                l_tip = tip_stop_length(stepper.out_l[:k_out], stepper.out_tip[:k_out], after_m=l_h)
+                k_out = stepper.n_samples
+                out = stepper.out
+                l_tip = tip_stop_length(out.length[:k_out], out.tip[:k_out], after_m=l_h)
             update(min(1.0, length / inj.target_length_m))
             if num.stop_at_lockup and l_self is not None:
                 reason = "lockup"
@@ -315,15 +315,15 @@ def simulate(
     finally:
         if bar is not None:
             bar.close()
-    length = l_start + v * stepper.t_s
+    length = stepper.length
     if not snap_t or snap_t[-1] < stepper.t_s:
         snapshot(length)
 
-    k_out = int(stepper.ist[K.IS_NOUT])
+    k_out = stepper.n_samples
     t_out = (np.arange(k_out) + 1) / num.force_rate_hz
-    l_out = stepper.out_l[:k_out].copy()
-    p_out = stepper.out_p[:k_out].copy()
-    tip_out = stepper.out_tip[:k_out].copy()
+    l_out = stepper.out.length[:k_out].copy()
+    p_out = stepper.out.force[:k_out].copy()
+    tip_out = stepper.out.tip[:k_out].copy()
     p_h = p_h_std = None
     coverage = 0.0
     p_before = None
@@ -360,10 +360,10 @@ def simulate(
         "element_length_m": el,
         "contact_law": num.contact_law,
         "contact_stiffness_n_m2": case.contact_stiffness_n_m2,
-        "contact_damping_n_s_m2": float(p[K.P_C]),
-        "max_penetration_over_dr": float(stepper.acc[K.A_MAX_PEN]),
+        "contact_damping_n_s_m2": p.c_wall,
+        "max_penetration_over_dr": float(stepper.counters.max_pen[0]),
         "seed": num.seed,
-        "imperfection_force_n": float(p[K.P_IMP_FORCE]),
+        "imperfection_force_n": p.imp_force,
         "imperfection_decay_s": num.imperfection_decay_s,
         "material_damping_s": num.material_damping_s,
         "rotary_inertia_scale": num.rotary_inertia_scale,

@@ -1,54 +1,53 @@
-"""Allocation of the flat arrays the kernels work on, and a thin stepper.
+"""Allocation of the arrays the kernels work on, and a thin stepper.
 
-`RodProps` holds what does not change during a run (reference lengths,
-masses, stiffnesses, natural curvature); `RodState` the dynamic arrays.
-`Stepper` owns both plus the scalar parameters and scratch arrays, and runs
-`kernels.advance` for many steps per call. Shapes are dimension first: nodes
-(3, n+1), elements (3, n) or (3, 3, n), Voronoi points (3, n-1).
+`RodProps` (`kernels.RodProps`) holds what does not change during a run
+(reference lengths, masses, stiffnesses, natural curvature, reciprocals);
+`RodState` the dynamic arrays; `Params` the scalar parameters. `Stepper` owns
+them plus the counters, scratch and output arrays, and runs `kernels.advance`
+for many steps per call. Shapes are dimension first: nodes (3, n+1), elements
+(3, n) or (3, 3, n), Voronoi points (3, n-1).
 """
 
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from sim.engine import kernels as K
+from sim.engine.kernels import Counters, Output, Params, RodProps, RodState, Scratch
 from sim.model import Rod
+
+__all__ = [
+    "Params",
+    "RodProps",
+    "RodState",
+    "Stepper",
+    "make_params",
+    "rod_props",
+    "straight_state",
+]
 
 Q_STRAIGHT = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 """Directors of a rod along +x: d1 = e_y, d2 = e_z, d3 = e_x (rows)."""
 
+_PARAM_TYPES: dict[str, type] = typing.get_type_hints(Params)
+"""Each `Params` field's declared type (float, int or bool)."""
 
-@dataclass(frozen=True)
-class RodProps:
-    """Reference geometry and material of a discretised rod of n elements."""
 
-    l0: np.ndarray  # (n,) reference element lengths, m
-    node_len: np.ndarray  # (n+1,) length of rod each node stands for, m
-    d0: np.ndarray  # (n-1,) reference Voronoi lengths, m
-    kappa0: np.ndarray  # (3, n-1) natural curvature in the material frame, 1/m
-    mass: np.ndarray  # (n+1,) node masses, kg
-    inertia: np.ndarray  # (3, n) element moments of inertia (rho I, rho I, rho J) l0, kg m^2
-    shear_k: np.ndarray  # (3,) GA, GA, EA, N
-    bend_k: np.ndarray  # (3,) EI, EI, GJ, N m^2
-    radius_m: float
-    inv: np.ndarray = field(init=False)  # (N_INV, n+1) reciprocals for the kernel
-
-    def __post_init__(self) -> None:
-        n = self.n_elements
-        inv = np.ones((K.N_INV, n + 1))
-        inv[K.INV_L0, :n] = 1 / self.l0
-        inv[K.INV_D0, : n - 1] = 1 / self.d0
-        inv[K.INV_MASS] = 1 / self.mass
-        inv[K.INV_I0 : K.INV_I2 + 1, :n] = 1 / self.inertia
-        inv[K.INV_IMIN, :n] = 1 / self.inertia.min(axis=0)
-        object.__setattr__(self, "inv", inv)
-
-    @property
-    def n_elements(self) -> int:
-        return int(self.l0.shape[0])
+def make_params(base: Params | None = None, **changes: Any) -> Params:
+    """`Params` with `changes` applied, every field converted to its declared
+    type (numba compiles one specialisation per set of field types); an unknown
+    name raises TypeError."""
+    p = Params() if base is None else base
+    unknown = set(changes) - set(_PARAM_TYPES)
+    if unknown:
+        raise TypeError(f"unknown kernel parameter(s): {', '.join(sorted(unknown))}")
+    merged = p._replace(**changes)
+    return Params(*(_PARAM_TYPES[f](getattr(merged, f)) for f in Params._fields))
 
 
 def rod_props(
@@ -77,30 +76,22 @@ def rod_props(
     inertia[1] = rho * rod.second_moment_m4 * l0
     inertia[2] = rho * rod.polar_moment_m4 * l0
     ga = rod.shear_modulus * rod.area_m2
+    mass = rod.mass_per_length * node_len
     return RodProps(
         l0=l0,
         node_len=node_len,
         d0=d0,
         kappa0=kappa0,
-        mass=rod.mass_per_length * node_len,
+        mass=mass,
         inertia=inertia,
         shear_k=np.array([ga, ga, rod.youngs_modulus_pa * rod.area_m2]),
         bend_k=np.array([rod.bending_stiffness, rod.bending_stiffness, rod.torsional_stiffness]),
-        radius_m=rod.radius_m,
+        inv_l0=1 / l0,
+        inv_d0=1 / d0,
+        inv_mass=1 / mass,
+        inv_inertia=1 / inertia,
+        inv_imin=1 / inertia.min(axis=0),
     )
-
-
-@dataclass
-class RodState:
-    """Dynamic state: x, v (3, n+1) lab frame; q (3, 3, n); om (3, n) material frame."""
-
-    x: np.ndarray
-    v: np.ndarray
-    q: np.ndarray
-    om: np.ndarray
-
-    def copy(self) -> RodState:
-        return RodState(self.x.copy(), self.v.copy(), self.q.copy(), self.om.copy())
 
 
 def straight_state(props: RodProps, start_m: tuple[float, float, float]) -> RodState:
@@ -114,92 +105,103 @@ def straight_state(props: RodProps, start_m: tuple[float, float, float]) -> RodS
     return RodState(x=x, v=np.zeros((3, n + 1)), q=q, om=np.zeros((3, n)))
 
 
-def default_params() -> np.ndarray:
-    """A parameter vector with everything off (no gravity, no wall, no drive)."""
-    p = np.zeros(K.N_P)
-    p[K.P_MAX_STRAIN] = 0.5
-    p[K.P_FORCE_RATE] = 1000.0
-    p[K.P_IMP_DECAY] = 1.0
-    p[K.P_Z_TOP] = math.inf
-    return p
+def _one(dtype: Any, value: Any = 0) -> np.ndarray:
+    return np.full(1, value, dtype=dtype)
 
 
 @dataclass
 class Stepper:
-    """Runs `kernels.advance` on one rod; `p`, `ip` as in `sim.engine.kernels`."""
+    """Runs `kernels.advance` on one rod; `params` as in `kernels.Params`
+    (change them with `set`, which keeps the field types)."""
 
     props: RodProps
     state: RodState
-    p: np.ndarray
-    ip: np.ndarray
+    params: Params
     seed: int = 0
     n_out: int = 1
-    ist: np.ndarray = field(init=False)
-    acc: np.ndarray = field(init=False)
-    rng: np.ndarray = field(init=False)
+    length_m: float = 0.0
+    counters: Counters = field(init=False)
+    scratch: Scratch = field(init=False)
+    out: Output = field(init=False)
 
     def __post_init__(self) -> None:
         n = self.props.n_elements
-        self.ist = np.zeros(K.N_IS, dtype=np.int64)
-        self.ist[K.IS_IT_TOP] = -1
-        self.acc = np.zeros(K.N_ACC)
-        self.rng = np.array([np.uint64(self.seed) * np.uint64(0x2545F4914F6CDD1D)], dtype=np.uint64)
-        self._sig_prev = np.zeros((3, n))
-        self._kap_prev = np.zeros((3, n - 1))  # strains of the straight start
-        self._force = np.zeros((3, n + 1))
-        self._torque = np.zeros((3, n))
-        self.normal = np.zeros(n + 1)
-        self._work = np.zeros((K.N_WORK, n + 1))
-        self.out_p = np.zeros(self.n_out)
-        self.out_l = np.zeros(self.n_out)
-        self.out_tip = np.zeros(self.n_out)
+        self.params = make_params(self.params)
+        i8, f8 = np.int64, np.float64
+        rng0 = np.uint64(self.seed) * np.uint64(0x2545F4914F6CDD1D)
+        self.counters = Counters(
+            it=_one(i8),
+            length=_one(f8, self.length_m),
+            length0=_one(f8, self.length_m),
+            it0=_one(i8),
+            it_top=_one(i8, -1),
+            top_node=_one(i8),
+            bad=_one(i8),
+            bad_strain=_one(f8),
+            i0=_one(i8),
+            n_out=_one(i8),
+            n_acc=_one(i8),
+            p_sum=_one(f8),
+            p_now=_one(f8),
+            max_pen=_one(f8),
+            rng=_one(np.uint64, rng0),
+        )
+        self.scratch = Scratch(
+            force=np.zeros((3, n + 1)),
+            torque=np.zeros((3, n)),
+            normal=np.zeros(n + 1),
+            wall_n=np.zeros((2, n + 1)),
+            fmom=np.zeros((3, n + 1)),
+            om_lab=np.zeros((3, n + 1)),
+            theta=np.zeros((3, n + 1)),
+            sig_prev=np.zeros((3, n)),
+            kap_prev=np.zeros((3, n - 1)),  # strains of the straight start
+        )
+        self.out = Output(np.zeros(self.n_out), np.zeros(self.n_out), np.zeros(self.n_out))
+
+    def set(self, **changes: Any) -> None:
+        """Change parameters between calls, e.g. ``stepper.set(tip_fx=-1e-3)``."""
+        self.params = make_params(self.params, **changes)
 
     @property
     def dt(self) -> float:
-        return float(self.p[K.P_DT])
+        return self.params.dt
 
     @property
     def it(self) -> int:
-        return int(self.ist[K.IS_IT])
+        return int(self.counters.it[0])
 
     @property
     def t_s(self) -> float:
         return self.it * self.dt
 
+    @property
+    def length(self) -> float:
+        """The injected length l (MODE_INJECT), m."""
+        return float(self.counters.length[0])
+
+    @property
+    def i0(self) -> int:
+        """First node computed in the last call."""
+        return int(self.counters.i0[0])
+
+    @property
+    def n_samples(self) -> int:
+        """Force-rate samples written so far."""
+        return int(self.counters.n_out[0])
+
     def advance(self, it_end: int) -> int:
         """Run until step `it_end`; returns the kernel's status code."""
-        s, pr = self.state, self.props
         return int(
             K.advance(
-                s.x,
-                s.v,
-                s.q,
-                s.om,
-                pr.l0,
-                pr.node_len,
-                pr.d0,
-                pr.kappa0,
-                pr.mass,
-                pr.inertia,
-                pr.inv,
-                pr.shear_k,
-                pr.bend_k,
-                self.p,
-                self.ip,
-                self.rng,
-                self.ist,
-                self.acc,
-                self._sig_prev,
-                self._kap_prev,
-                self._force,
-                self._torque,
-                self.normal,
-                self._work,
-                self.out_p,
-                self.out_l,
-                self.out_tip,
+                self.state,
+                self.props,
+                self.params,
+                self.counters,
+                self.scratch,
+                self.out,
                 int(it_end),
-            )
+            )  # fmt: skip
         )
 
     def run_for(self, seconds: float) -> int:
@@ -207,8 +209,8 @@ class Stepper:
 
     def energies(self) -> np.ndarray:
         """(kinetic, rotational, stretch+shear, bend+twist, gravity) energies, J."""
-        s, pr = self.state, self.props
-        g = self.p[[K.P_GX, K.P_GY, K.P_GZ]].copy()
+        s, pr, p = self.state, self.props, self.params
+        g = np.array([p.gx, p.gy, p.gz])
         return K.energies(
             s.x, s.v, s.q, s.om, pr.l0, pr.d0, pr.kappa0, pr.mass, pr.inertia, pr.shear_k,
             pr.bend_k, g,
@@ -217,4 +219,4 @@ class Stepper:
     @property
     def injection_force_n(self) -> float:
         """P at the last step (compressive > 0)."""
-        return float(self.acc[K.A_P_NOW])
+        return float(self.counters.p_now[0])
