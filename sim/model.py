@@ -286,6 +286,13 @@ class Friction(Section):
         hi=5,
         optional=True,
     )
+    rod_on_rod: float | None = num(
+        None,
+        "coefficient of the rod sliding on itself (default: dynamic)",
+        lo=0,
+        hi=5,
+        optional=True,
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -318,6 +325,10 @@ class Friction(Section):
         return self.dynamic if self.lateral_dynamic is None else self.lateral_dynamic
 
     @property
+    def mu_rod_on_rod(self) -> float:
+        return self.dynamic if self.rod_on_rod is None else self.rod_on_rod
+
+    @property
     def mu_static_lateral(self) -> float:
         if self.lateral_static is not None:
             return self.lateral_static
@@ -326,12 +337,21 @@ class Friction(Section):
 
 @dataclass(frozen=True)
 class Injection(Section):
-    """The injector's command: a constant speed until a target length."""
+    """The injector's command: a constant speed until a target length (or
+    lock-up), then optionally a feed hold and a withdrawal."""
 
     SECTION: ClassVar[str] = "injection"
 
     speed_m_s: float = num(0.1, "injection speed v", lo=0, hi=RIG_MAX_SPEED_M_S, lo_open=True)
     target_length_m: float = num(2.4, "stop injecting at this injected length", lo=0, lo_open=True)
+    hold_s: float = num(0.0, "then hold the feed this long (the rod relaxes at rest)", lo=0)
+    withdraw_speed_m_s: float = num(
+        0.0,
+        "then pull the rod back out at this speed (0: no withdrawal)",
+        lo=0,
+        hi=RIG_MAX_SPEED_M_S,
+    )
+    withdraw_to_m: float = num(0.0, "withdraw until this injected length is left", lo=0)
 
 
 @dataclass(frozen=True)
@@ -391,6 +411,20 @@ class Numerics(Section):
     snapshot_rate_hz: float = num(FRAME_RATE_HZ, "rate of centreline snapshots", lo=0, lo_open=True)
     force_rate_hz: float = num(1000.0, "rate of the injection force output", lo=0, lo_open=True)
     stop_at_lockup: bool = field(default=True, metadata={"doc": "stop when lock-up is found"})
+    self_contact: bool = field(
+        default=True,
+        metadata={
+            "doc": "contact of the rod with itself (off: the run ends at the first "
+            "self-contact, as the paper's simulation did)"
+        },
+    )
+    self_contact_stiffness: float = num(
+        10.0, "rod-on-rod penalty stiffness per length over the wall's k (Eq. 20)", lo=0, hi=100,
+        lo_open=True,
+    )  # fmt: skip
+    lockup_overrun_m: float = num(
+        0.2, "with self-contact and stop_at_lockup: inject this far past lock-up (tip stop)", lo=0
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -398,6 +432,8 @@ class Numerics(Section):
             raise ConfigError(f"numerics.seed = {self.seed!r}: must be an integer >= 0")
         if not isinstance(self.stop_at_lockup, bool):
             raise ConfigError(f"numerics.stop_at_lockup = {self.stop_at_lockup!r}: must be a bool")
+        if not isinstance(self.self_contact, bool):
+            raise ConfigError(f"numerics.self_contact = {self.self_contact!r}: must be a bool")
 
 
 SECTIONS: dict[str, type[Section]] = {

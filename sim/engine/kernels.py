@@ -78,6 +78,7 @@ OK = 0
 NON_FINITE = 1
 STRAIN = 2
 OUTPUT_FULL = 3
+SELF_LIST_FULL = 4
 
 # --- what `advance` works on: named tuples (numba types them by field) --------
 
@@ -123,6 +124,12 @@ class Params(NamedTuple):
     nfix_nodes: int = 0  # MODE_FIXED: nodes 0.. moving at (vd_x, vd_y, vd_z)
     nfix_elems: int = 0  # MODE_FIXED: elements 0.. keeping their orientation
     tip_guided: bool = False  # the tip node slides along x only (MODE_FIXED)
+    self_on: bool = False  # contact of the rod with itself
+    k_self: float = 0.0  # its penalty stiffness per length of element, N/m^2
+    c_self: float = 0.0  # its damping per length, N s/m^2
+    mu_self: float = 0.0  # Coulomb coefficient of the rod on itself
+    self_gap: int = 2  # elements a, b interact only if b - a >= self_gap
+    skin: float = 0.0  # Verlet skin of the candidate pair list, m
 
 
 class RodProps(NamedTuple):
@@ -169,6 +176,7 @@ class Counters(NamedTuple):
     it0: np.ndarray  # int64: the step at which it was set
     it_top: np.ndarray  # int64: first step with a free node at the top (-1: not yet)
     top_node: np.ndarray  # int64: the node that reached the top first
+    top_length: np.ndarray  # float64: the injected length then, m
     bad: np.ndarray  # int64: element index of a blow-up
     bad_strain: np.ndarray  # float64: the strain found there
     i0: np.ndarray  # int64: first computed node at the end of the call
@@ -177,6 +185,14 @@ class Counters(NamedTuple):
     p_sum: np.ndarray  # float64: sum of P over the current bin
     p_now: np.ndarray  # float64: injection force at the last step
     max_pen: np.ndarray  # float64: largest wall penetration / dr so far
+    n_pairs: np.ndarray  # int64: candidate pairs of the self-contact list (-1: none built)
+    n_active: np.ndarray  # int64: pairs in contact at the last step
+    n_builds: np.ndarray  # int64: rebuilds of the candidate list
+    built_i0: np.ndarray  # int64: first computed node when it was built
+    self_it: np.ndarray  # int64: first step with a self-contact (-1: not yet)
+    self_length: np.ndarray  # float64: injected length then, m
+    self_pair: np.ndarray  # int64 (2,): the first pair in contact
+    max_self_pen: np.ndarray  # float64: largest rod-rod penetration / d so far
     rng: np.ndarray  # uint64: splitmix64 stream of the imperfection
 
 
@@ -193,6 +209,22 @@ class Scratch(NamedTuple):
     theta: np.ndarray  # (3, n+1) rotation vector at the Voronoi points
     sig_prev: np.ndarray  # (3, n) strains of the last step (Kelvin-Voigt)
     kap_prev: np.ndarray  # (3, n-1) curvatures of the last step (Kelvin-Voigt)
+
+
+class SelfContact(NamedTuple):
+    """Work arrays of the rod's contact with itself (`_self_contact_forces`):
+    a Verlet list of candidate element pairs, rebuilt by an x-sorted cell
+    list when a node has moved more than half the skin since the last build
+    (or the first computed node changed)."""
+
+    pairs: np.ndarray  # (2, cap) int64: candidate pairs a < b
+    x_ref: np.ndarray  # (3, n+1) node positions at the last build
+    cell: np.ndarray  # (n,) int64: cell of each element at the build
+    start: np.ndarray  # (n+2,) int64: first entry of each cell in `order`
+    fill: np.ndarray  # (n+2,) int64: the counting sort's cursor per cell
+    order: np.ndarray  # (n,) int64: elements sorted by cell
+    active: np.ndarray  # (cap,) int64: pairs in contact this step
+    geo: np.ndarray  # (6, cap) float64: their N (N), normal (3) and s, t
 
 
 class Output(NamedTuple):
@@ -350,6 +382,7 @@ def advance(
     par: Params,
     cnt: Counters,
     scr: Scratch,
+    sc: SelfContact,
     out: Output,
     it_end: int,
 ) -> int:
@@ -456,6 +489,11 @@ def advance(
         fs[2][m] += par.tip_fz
         for i in range(nf):
             nrm[i] = 0.0
+        if par.self_on and not _self_contact_forces(i0, n, it, length, st, par, sc, cnt, force):
+            cnt.it[0] = it
+            cnt.length[0] = length
+            cnt.i0[0] = i0
+            return SELF_LIST_FULL
         _push(i0 + nf, n, st, rod, par, scr)
         if contact_on:  # the deepest penetration, and the first node at the top
             rr2_max = 0.0
@@ -468,10 +506,13 @@ def advance(
                     if xs[2][i] > par.z_top:
                         cnt.it_top[0] = it
                         cnt.top_node[0] = i0 + i
+                        cnt.top_length[0] = length
                         break
 
         # --- angular momentum (Eq. 12) in the material frame ---------------
         _spin(i0, ef, m, contact_on, lab_damp, dt, st, rod, scr)
+        if par.self_on and cnt.n_active[0] > 0:
+            _self_friction(st, rod, par, sc, cnt)
 
         # --- Coulomb friction (Eqs. 18-19) as a velocity projection, then the
         # positions and directors
@@ -1022,6 +1063,264 @@ def _friction_impulse(
     jl = m_eff * ul if cancel <= mu_sl * bound else mu_dl * slide * ul
     # the impulse on the rod opposes the slip
     return -ja, jl * nz, -jl * ny
+
+
+# --- contact of the rod with itself -------------------------------------------
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FAST)
+def _closest(x: np.ndarray, a: int, b: int) -> tuple[float, float, float, float, float]:
+    """Closest points of the centreline segments of elements a and b:
+    (c, s, t) with c = p_a(s) - p_b(t) (3 components), s, t in [0, 1]."""
+    pa0, pa1, pa2 = x[0, a], x[1, a], x[2, a]
+    pb0, pb1, pb2 = x[0, b], x[1, b], x[2, b]
+    da0, da1, da2 = x[0, a + 1] - pa0, x[1, a + 1] - pa1, x[2, a + 1] - pa2
+    db0, db1, db2 = x[0, b + 1] - pb0, x[1, b + 1] - pb1, x[2, b + 1] - pb2
+    r0, r1, r2 = pa0 - pb0, pa1 - pb1, pa2 - pb2
+    la = da0 * da0 + da1 * da1 + da2 * da2
+    lb = db0 * db0 + db1 * db1 + db2 * db2
+    ab = da0 * db0 + da1 * db1 + da2 * db2
+    ar = da0 * r0 + da1 * r1 + da2 * r2
+    br = db0 * r0 + db1 * r1 + db2 * r2
+    den = la * lb - ab * ab
+    s = 0.0
+    if den > 1e-12 * la * lb:  # not parallel
+        s = min(max((ab * br - ar * lb) / den, 0.0), 1.0)
+    t = (ab * s + br) / lb
+    if t < 0.0:
+        t = 0.0
+        s = min(max(-ar / la, 0.0), 1.0)
+    elif t > 1.0:
+        t = 1.0
+        s = min(max((ab - ar) / la, 0.0), 1.0)
+    c0 = r0 + s * da0 - t * db0
+    c1 = r1 + s * da1 - t * db1
+    c2 = r2 + s * da2 - t * db2
+    return c0, c1, c2, s, t
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+def _self_build(
+    i0: int, n: int, x: np.ndarray, par: Params, sc: SelfContact, cnt: Counters
+) -> bool:
+    """The candidate pairs: elements a < b of i0..n-1 with b - a >= par.self_gap
+    whose centreline segments are closer than d + skin. Broad phase: elements
+    binned along x by their midpoints in cells of 1.25 l0 + d + skin (a pair
+    closer than d + skin lies in one cell or in two neighbouring ones), by a
+    counting sort. Returns False if the list is full."""
+    reach = 2.0 * par.radius + par.skin
+    h = 1.25 * par.el_len + reach
+    ncell = sc.start.shape[0] - 1
+    xmin = math.inf
+    for e in range(i0, n):
+        xmin = min(xmin, 0.5 * (x[0, e] + x[0, e + 1]))
+    for c in range(ncell + 1):
+        sc.start[c] = 0
+    for e in range(i0, n):
+        c = int((0.5 * (x[0, e] + x[0, e + 1]) - xmin) / h)
+        c = min(max(c, 0), ncell - 1)
+        sc.cell[e] = c
+        sc.start[c + 1] += 1
+    for c in range(ncell):
+        sc.start[c + 1] += sc.start[c]
+    for c in range(ncell):  # cursor: the next free entry of cell c
+        sc.fill[c] = sc.start[c]
+    for e in range(i0, n):  # within a cell, by element index
+        c = sc.cell[e]
+        sc.order[sc.fill[c]] = e
+        sc.fill[c] += 1
+    cap = sc.pairs.shape[1]
+    gap = par.self_gap
+    reach2 = reach * reach
+    k = 0
+    full = False
+    for ia in range(n - i0):
+        a = sc.order[ia]
+        c = sc.cell[a]
+        hi = sc.start[min(c + 2, ncell)]
+        for ib in range(ia + 1, hi):  # the rest of a's cell, and the next cell
+            b = sc.order[ib]
+            lo_e = min(a, b)
+            hi_e = max(a, b)
+            if hi_e - lo_e < gap:
+                continue
+            c0, c1, c2, _, _ = _closest(x, lo_e, hi_e)
+            if c0 * c0 + c1 * c1 + c2 * c2 < reach2:
+                if k < cap:
+                    sc.pairs[0, k] = lo_e
+                    sc.pairs[1, k] = hi_e
+                    k += 1
+                else:
+                    full = True
+    cnt.n_pairs[0] = k
+    cnt.n_builds[0] += 1
+    cnt.built_i0[0] = i0
+    for a in range(3):
+        for i in range(i0, n + 1):
+            sc.x_ref[a, i] = x[a, i]
+    return not full
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+def _self_contact_forces(
+    i0: int, n: int, it: int, length: float, st: RodState, par: Params, sc: SelfContact,
+    cnt: Counters, force: np.ndarray,
+) -> bool:  # fmt: skip
+    """Normal forces between elements in contact (capsules of radius r closer
+    than d = 2 r): a penalty k_self l0 delta plus damping c_self l0 d(delta)/dt
+    on the penetration delta = d - |c| (the wall's law, Eqs. 17 and 20, per
+    element pair), never pulling; applied at the closest points and shared by
+    each element's nodes as (1 - s, s). The pairs in contact and their N,
+    normal, s, t go to sc.active / sc.geo for `_self_friction`. The candidate
+    list is rebuilt first when needed. Returns False if it is full."""
+    x, v = st.x, st.v
+    ok = True
+    rebuild = cnt.n_pairs[0] < 0 or cnt.built_i0[0] != i0
+    if not rebuild:
+        half2 = 0.25 * par.skin * par.skin
+        big = 0
+        xr = (sc.x_ref[0, i0:], sc.x_ref[1, i0:], sc.x_ref[2, i0:])
+        xs = (x[0, i0:], x[1, i0:], x[2, i0:])
+        for i in range(n + 1 - i0):
+            d0 = xs[0][i] - xr[0][i]
+            d1 = xs[1][i] - xr[1][i]
+            d2 = xs[2][i] - xr[2][i]
+            big += d0 * d0 + d1 * d1 + d2 * d2 > half2
+        rebuild = big > 0
+    if rebuild:
+        ok = _self_build(i0, n, x, par, sc, cnt)
+    d = 2.0 * par.radius
+    d2 = d * d
+    kl = par.k_self * par.el_len
+    cl = par.c_self * par.el_len
+    n_act = 0
+    for k in range(cnt.n_pairs[0]):
+        a = sc.pairs[0, k]
+        b = sc.pairs[1, k]
+        c0, c1, c2, s, t = _closest(x, a, b)
+        dist2 = c0 * c0 + c1 * c1 + c2 * c2
+        if dist2 >= d2:
+            continue
+        dist = math.sqrt(dist2)
+        if dist < 1e-9 * d:  # centrelines cross: push along the pipe's radius
+            c0, c1, c2, dist = 0.0, 0.0, 1e-9 * d, 1e-9 * d
+        inv = 1.0 / dist
+        n0, n1, n2 = c0 * inv, c1 * inv, c2 * inv  # from b towards a
+        delta = d - dist
+        u0 = (1 - s) * v[0, a] + s * v[0, a + 1] - (1 - t) * v[0, b] - t * v[0, b + 1]
+        u1 = (1 - s) * v[1, a] + s * v[1, a + 1] - (1 - t) * v[1, b] - t * v[1, b + 1]
+        u2 = (1 - s) * v[2, a] + s * v[2, a + 1] - (1 - t) * v[2, b] - t * v[2, b + 1]
+        closing = -(u0 * n0 + u1 * n1 + u2 * n2)  # d(delta)/dt
+        nn = kl * delta + cl * closing
+        if nn <= 0.0:
+            continue
+        f0, f1, f2 = nn * n0, nn * n1, nn * n2
+        force[0, a] += (1 - s) * f0
+        force[1, a] += (1 - s) * f1
+        force[2, a] += (1 - s) * f2
+        force[0, a + 1] += s * f0
+        force[1, a + 1] += s * f1
+        force[2, a + 1] += s * f2
+        force[0, b] -= (1 - t) * f0
+        force[1, b] -= (1 - t) * f1
+        force[2, b] -= (1 - t) * f2
+        force[0, b + 1] -= t * f0
+        force[1, b + 1] -= t * f1
+        force[2, b + 1] -= t * f2
+        sc.active[n_act] = k
+        sc.geo[0, n_act] = nn
+        sc.geo[1, n_act] = n0
+        sc.geo[2, n_act] = n1
+        sc.geo[3, n_act] = n2
+        sc.geo[4, n_act] = s
+        sc.geo[5, n_act] = t
+        n_act += 1
+        if delta > cnt.max_self_pen[0] * d:
+            cnt.max_self_pen[0] = delta / d
+        if cnt.self_it[0] < 0:
+            cnt.self_it[0] = it
+            cnt.self_length[0] = length
+            cnt.self_pair[0] = a
+            cnt.self_pair[1] = b
+    cnt.n_active[0] = n_act
+    return ok
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+def _self_friction(
+    st: RodState, rod: RodProps, par: Params, sc: SelfContact, cnt: Counters
+) -> None:
+    """Coulomb friction between the rod's surfaces at the pairs in contact, as
+    an implicit velocity projection like the wall's (`_friction_impulse`): the
+    slip of the two surface points (centreline velocities at s, t plus om x
+    (-+ r n)) is cancelled if that takes at most mu N dt, else mu N dt is
+    applied against it. Pairs one after the other (Gauss-Seidel: each sees the
+    velocities its predecessors left), so an impulse never reverses its slip.
+    The impulse J on element a (-J on b) acts on the nodes as (1 - s, s) and
+    turns both elements by the moment -r n x J."""
+    v, q, om = st.v, st.q, st.om
+    r = par.radius
+    bound_f = par.mu_self * par.dt
+    for k in range(cnt.n_active[0]):
+        pk = sc.active[k]
+        a = sc.pairs[0, pk]
+        b = sc.pairs[1, pk]
+        nn = sc.geo[0, k]
+        n0, n1, n2 = sc.geo[1, k], sc.geo[2, k], sc.geo[3, k]
+        s, t = sc.geo[4, k], sc.geo[5, k]
+        # the elements' lab-frame angular velocities (rows of q are the directors)
+        wa0 = q[0, 0, a] * om[0, a] + q[1, 0, a] * om[1, a] + q[2, 0, a] * om[2, a]
+        wa1 = q[0, 1, a] * om[0, a] + q[1, 1, a] * om[1, a] + q[2, 1, a] * om[2, a]
+        wa2 = q[0, 2, a] * om[0, a] + q[1, 2, a] * om[1, a] + q[2, 2, a] * om[2, a]
+        wb0 = q[0, 0, b] * om[0, b] + q[1, 0, b] * om[1, b] + q[2, 0, b] * om[2, b]
+        wb1 = q[0, 1, b] * om[0, b] + q[1, 1, b] * om[1, b] + q[2, 1, b] * om[2, b]
+        wb2 = q[0, 2, b] * om[0, b] + q[1, 2, b] * om[1, b] + q[2, 2, b] * om[2, b]
+        # slip of a's surface point (at -r n) against b's (at +r n):
+        # u = va - vb - r (wa + wb) x n
+        ws0, ws1, ws2 = wa0 + wb0, wa1 + wb1, wa2 + wb2
+        u0 = (1 - s) * v[0, a] + s * v[0, a + 1] - (1 - t) * v[0, b] - t * v[0, b + 1]
+        u1 = (1 - s) * v[1, a] + s * v[1, a + 1] - (1 - t) * v[1, b] - t * v[1, b + 1]
+        u2 = (1 - s) * v[2, a] + s * v[2, a + 1] - (1 - t) * v[2, b] - t * v[2, b + 1]
+        u0 -= r * (ws1 * n2 - ws2 * n1)
+        u1 -= r * (ws2 * n0 - ws0 * n2)
+        u2 -= r * (ws0 * n1 - ws1 * n0)
+        un = u0 * n0 + u1 * n1 + u2 * n2
+        u0 -= un * n0
+        u1 -= un * n1
+        u2 -= un * n2
+        speed = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        if speed == 0.0:
+            continue
+        im = rod.inv_mass
+        inv_meff = (
+            (1 - s) ** 2 * im[a] + s * s * im[a + 1] + (1 - t) ** 2 * im[b] + t * t * im[b + 1]
+            + r * r * (rod.inv_imin[a] + rod.inv_imin[b])
+        )  # fmt: skip
+        m_eff = 1.0 / inv_meff
+        bound = bound_f * nn
+        g = -m_eff if m_eff * speed <= bound else -bound / speed  # J = g u
+        j0, j1, j2 = g * u0, g * u1, g * u2
+        v[0, a] += (1 - s) * j0 * im[a]
+        v[1, a] += (1 - s) * j1 * im[a]
+        v[2, a] += (1 - s) * j2 * im[a]
+        v[0, a + 1] += s * j0 * im[a + 1]
+        v[1, a + 1] += s * j1 * im[a + 1]
+        v[2, a + 1] += s * j2 * im[a + 1]
+        v[0, b] -= (1 - t) * j0 * im[b]
+        v[1, b] -= (1 - t) * j1 * im[b]
+        v[2, b] -= (1 - t) * j2 * im[b]
+        v[0, b + 1] -= t * j0 * im[b + 1]
+        v[1, b + 1] -= t * j1 * im[b + 1]
+        v[2, b + 1] -= t * j2 * im[b + 1]
+        # moment -r n x J on both elements, to their material frames
+        m0 = -r * (n1 * j2 - n2 * j1)
+        m1 = -r * (n2 * j0 - n0 * j2)
+        m2 = -r * (n0 * j1 - n1 * j0)
+        ii = rod.inv_inertia
+        for e in (a, b):
+            om[0, e] += (q[0, 0, e] * m0 + q[0, 1, e] * m1 + q[0, 2, e] * m2) * ii[0, e]
+            om[1, e] += (q[1, 0, e] * m0 + q[1, 1, e] * m1 + q[1, 2, e] * m2) * ii[1, e]
+            om[2, e] += (q[2, 0, e] * m0 + q[2, 1, e] * m1 + q[2, 2, e] * m2) * ii[2, e]
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST)

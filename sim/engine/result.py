@@ -12,6 +12,7 @@ import numpy as np
 from sim.model import Case
 
 STOP_REASONS = ("lockup", "target_length", "callback", "max_time", "helical_initiation")
+"""Why the injection ended (a withdrawal after it keeps the injection's reason)."""
 
 
 @dataclass(frozen=True)
@@ -59,11 +60,12 @@ class SimResult:
     events: Events
     metadata: dict[str, Any]
     director_d1: np.ndarray | None = None
+    speed_m_s: np.ndarray | None = None  # (n,) injection speed (< 0: withdrawal, 0: hold)
 
     def save_npz(self, path: str | Path) -> Path:
         """Save the arrays with numpy (`np.load`): keys t_s, injected_length_m,
         force_n, tip_x_m, snapshot_t_s, snapshot_length_m, centreline_m, contact,
-        director_d1 (if any), and JSON strings events_json, metadata_json, case_toml."""
+        director_d1 and speed_m_s (if any), and JSON strings events_json, metadata_json, case_toml."""
         p = Path(path)
         arrays: dict[str, Any] = {
             "t_s": self.t_s,
@@ -80,6 +82,8 @@ class SimResult:
         }
         if self.director_d1 is not None:
             arrays["director_d1"] = self.director_d1
+        if self.speed_m_s is not None:
+            arrays["speed_m_s"] = self.speed_m_s
         with p.open("wb") as fh:
             np.savez_compressed(fh, **arrays)
         return p

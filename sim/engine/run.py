@@ -36,12 +36,21 @@ from sim.engine import kernels as K
 from sim.engine.events import (
     force_window,
     self_contact,
+    self_contact_gap_elements,
     sinusoidal_onset_length,
     tip_stop_length,
 )
 from sim.engine.result import Events, SimResult
 from sim.engine.stability import choose_dt, contact_damping_ratio, step_limit
-from sim.engine.state import Params, RodProps, Stepper, make_params, rod_props, straight_state
+from sim.engine.state import (
+    SELF_PAIRS_PER_NODE,
+    Params,
+    RodProps,
+    Stepper,
+    make_params,
+    rod_props,
+    straight_state,
+)
 from sim.errors import ConfigError, SimulationError
 from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
@@ -180,6 +189,350 @@ def _progress_bar(progress: Progress, total_m: float) -> tuple[Callable[[float],
     return update, bar
 
 
+def self_contact_params(case: Case, dt: float) -> dict[str, Any]:
+    """The kernel's self-contact parameters for `case` (numerics.self_contact):
+    a penalty `numerics.self_contact_stiffness` times the wall's k per length of
+    element, damped like the wall (Eq. 17, the same restitution), Coulomb
+    friction `friction.mu_rod_on_rod`; pairs closer along the rod than
+    `self_contact_gap_elements` (half a helical turn) never interact."""
+    rod, num = case.rod, case.numerics
+    if not num.self_contact:
+        return {"self_on": False}
+    k = num.self_contact_stiffness * case.contact_stiffness_n_m2
+    return {
+        "self_on": True,
+        "k_self": k,
+        "c_self": 2 * contact_damping_ratio(num.restitution) * math.sqrt(k * rod.mass_per_length),
+        "mu_self": case.friction.mu_rod_on_rod,
+        "self_gap": self_contact_gap_elements(rod.diameter_m, case.dr_m, num.element_length_m),
+        "skin": SELF_SKIN_FRACTION * rod.diameter_m,
+    }
+
+
+SELF_SKIN_FRACTION = 0.25
+"""Verlet skin of the self-contact candidate list, relative to d."""
+
+
+def default_max_time_s(case: Case) -> float:
+    """numerics.max_time_s, or 1.5 x the planned injection, hold and withdrawal, + 0.5 s."""
+    inj, num = case.injection, case.numerics
+    if num.max_time_s is not None:
+        return num.max_time_s
+    t = 1.5 * inj.target_length_m / inj.speed_m_s + 0.5 + inj.hold_s
+    if inj.withdraw_speed_m_s > 0:
+        t += 1.5 * inj.target_length_m / inj.withdraw_speed_m_s
+    return t
+
+
+class Injection:
+    """A running injection of `case`'s rod: one rod state, continued chunk by
+    chunk at the speed its caller sets (what the live virtual rig drives)::
+
+        run = Injection(case)
+        run.advance(2.0, 0.1)      # 2 s at 0.1 m/s
+        run.advance(0.5, 0.0)      # feed hold: the rod relaxes at rest
+        run.advance(1.0, -0.1)     # withdrawal: the rod is pulled back out
+        result = run.result()
+
+    Between kernel calls (at least at the frame rate) it stores snapshots and
+    looks for the events: helical initiation (held over TOP_PERSIST_CHECKS
+    checks), the first self-contact, the tip stop (lock-up by the experiments'
+    definition, from the injection at positive speed only). A blow-up raises
+    `SimulationError`. `simulate` is the scripted use of it.
+    """
+
+    def __init__(self, case: Case, *, max_time_s: float | None = None) -> None:
+        self.wall0 = time.perf_counter()
+        self.case = case
+        num, inj, rod = case.numerics, case.injection, case.rod
+        el = num.element_length_m
+        self.dt = choose_dt(case)
+        self.limit = step_limit(case)
+        n = math.ceil(inj.target_length_m / el) + SPARE_ELEMENTS
+        self.n = n
+        self.l_start = START_ELEMENTS * el
+        self.max_time = default_max_time_s(case) if max_time_s is None else max_time_s
+        n_out = math.ceil(self.max_time * num.force_rate_hz) + 4
+        _check_size(case, n, self.max_time)
+        props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
+        p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
+        self.params = p
+        self.z_inj = p.z_inj
+        self.state = straight_state(props, (self.l_start - n * el, 0.0, self.z_inj))
+        self.stepper = Stepper(
+            props, self.state, p, seed=num.seed, n_out=n_out, length_m=self.l_start
+        )
+        self.speed_m_s = inj.speed_m_s
+        self.it_max = int(self.max_time / self.dt)
+        self.snap_t: list[float] = []
+        self.snap_l: list[float] = []
+        self.snap_x: list[np.ndarray] = []
+        self.snap_c: list[np.ndarray] = []
+        self.snap_d1: list[np.ndarray] = []
+        self.steps_per_snap = 1.0 / (num.snapshot_rate_hz * self.dt)
+        # events and stop conditions are checked between numba calls: at least at the
+        # frame rate, whatever the snapshot rate (identical chunks at the default rate)
+        self.steps_per_check = math.ceil(1.0 / (max(num.snapshot_rate_hz, FRAME_RATE_HZ) * self.dt))
+        self.k_snap = 0
+        self.l_h: float | None = None
+        self.t_h: float | None = None
+        self.l_self: float | None = None
+        self.contact_info: tuple[float, int, int] | None = None
+        self.l_tip: float | None = None
+        self.top_checks = 0
+        self.element_steps = 0
+        self.phases: list[tuple[int, float]] = []  # (first force sample, speed)
+        self.inject_samples = 0  # force samples taken at positive speed, from the start
+        self.full = False  # the output arrays or max_time are exhausted
+
+    # --- state -------------------------------------------------------------
+    @property
+    def length(self) -> float:
+        """Injected length l, m."""
+        return self.stepper.length
+
+    @property
+    def t_s(self) -> float:
+        return self.stepper.t_s
+
+    @property
+    def force_n(self) -> float:
+        """P at the last step (compressive > 0)."""
+        return self.stepper.injection_force_n
+
+    @property
+    def tip_x_m(self) -> float:
+        return float(self.state.x[0, -1])
+
+    def _i0(self) -> int:
+        return self.stepper.i0 if self.stepper.it > 0 else self.n - START_ELEMENTS
+
+    def _snapshot(self) -> None:
+        st = self.state
+        x = st.x.copy()
+        _upstream_line(x, self._i0(), self.length, self.case.numerics.element_length_m, self.n,
+                       self.z_inj)  # fmt: skip
+        self.snap_t.append(self.stepper.t_s)
+        self.snap_l.append(self.length)
+        self.snap_x.append(x)
+        self.snap_c.append(np.hypot(x[1], x[2]) >= self.case.dr_m)
+        self.snap_d1.append(st.q[0].astype(np.float32))
+
+    # --- stepping ----------------------------------------------------------
+    def set_speed(self, speed_m_s: float) -> None:
+        """The injection speed from now on (< 0 withdraws, 0 holds)."""
+        if not math.isfinite(speed_m_s):
+            raise ConfigError(f"speed = {speed_m_s!r}: must be finite")
+        self.stepper.set_speed(speed_m_s)
+        self.speed_m_s = speed_m_s
+        k = self.stepper.n_samples
+        if self.phases and self.phases[-1][0] == k:
+            self.phases[-1] = (k, speed_m_s)
+        else:
+            self.phases.append((k, speed_m_s))
+
+    def advance(self, duration_s: float, speed_m_s: float | None = None) -> bool:
+        """Run `duration_s` more at `speed_m_s` (default: the present speed).
+        Returns False once max_time or the output is exhausted."""
+        return self.run(duration_s, speed_m_s) != "max_time"
+
+    def run(
+        self,
+        duration_s: float | None,
+        speed_m_s: float | None = None,
+        until: Callable[[], str | None] | None = None,
+    ) -> str | None:
+        """Run for `duration_s` (None: until `until` or max_time) at `speed_m_s`,
+        checking `until()` (a stop reason, or None to go on) after every chunk.
+        Returns the stop reason, "max_time", or None when the duration ran out."""
+        if speed_m_s is not None and (not self.phases or speed_m_s != self.speed_m_s):
+            self.set_speed(speed_m_s)
+        elif not self.phases:
+            self.set_speed(self.speed_m_s)
+        st = self.stepper
+        it_stop = self.it_max if duration_s is None else st.it + round(duration_s / self.dt)
+        it_stop = min(it_stop, self.it_max)
+        while True:
+            if self.full or st.it >= self.it_max:
+                self.full = True
+                return "max_time"
+            if st.it >= it_stop:
+                return None
+            self._chunk(it_stop)
+            if until is not None:
+                reason = until()
+                if reason is not None:
+                    return reason
+
+    def _chunk(self, it_stop: int) -> None:
+        """One kernel call (to the next snapshot or check), then the events."""
+        st = self.stepper
+        if st.it >= math.ceil(self.k_snap * self.steps_per_snap):
+            self._snapshot()
+            self.k_snap += 1
+        it_end = min(math.ceil(self.k_snap * self.steps_per_snap), st.it + self.steps_per_check,
+                     it_stop)  # fmt: skip
+        i_before = self._i0()
+        steps = it_end - st.it
+        status = st.advance(it_end)
+        self.element_steps += steps * (self.n - i_before)
+        if status in (K.NON_FINITE, K.STRAIN):
+            raise _blow_up(self.case, st, status, self.length)
+        if status == K.SELF_LIST_FULL:
+            raise SimulationError(
+                f"self-contact list full at t = {st.t_s:.4f} s (injected length "
+                f"{self.length:.3f} m): more than {SELF_PAIRS_PER_NODE} candidate pairs per "
+                "node; use longer elements (numerics.element_length_m)"
+            )
+        if status == K.OUTPUT_FULL:
+            self.full = True
+            return
+        if len(self.phases) == 1 and self.speed_m_s > 0:
+            self.inject_samples = st.n_samples  # still in the first, injecting phase
+        self._events()
+
+    def _events(self) -> None:
+        st, rod, dr = self.stepper, self.case.rod, self.case.dr_m
+        el = self.case.numerics.element_length_m
+        i0 = st.i0
+        cnt = st.counters
+        if self.t_h is None and cnt.it_top[0] >= 0:
+            # a candidate: confirmed once a free node is still at the top at
+            # TOP_PERSIST_CHECKS checks in a row (a hop across a small gap is not
+            # a helix); otherwise the kernel looks again
+            if np.any(self.state.x[2, i0 + 2 :] > self.params.z_top):
+                self.top_checks += 1
+            else:
+                self.top_checks = 0
+                cnt.it_top[0] = -1
+            if self.top_checks >= TOP_PERSIST_CHECKS:
+                self.t_h = int(cnt.it_top[0]) * self.dt
+                self.l_h = float(cnt.top_length[0])
+        if self.l_self is None:
+            if self.params.self_on:
+                if cnt.self_it[0] >= 0:
+                    self.l_self = float(cnt.self_length[0])
+                    a, b = int(cnt.self_pair[0]), int(cnt.self_pair[1])
+                    self.contact_info = (float("nan"), a, b)
+            elif self.l_h is not None:
+                touching, dist, a, b = self_contact(self.state.x, i0, rod.diameter_m, dr, el)
+                if touching:
+                    self.l_self = self.length
+                    self.contact_info = (dist, a, b)
+        if self.l_h is not None and self.l_tip is None:
+            k = self.inject_samples
+            out = st.out
+            self.l_tip = tip_stop_length(out.length[:k], out.tip[:k], after_m=self.l_h)
+
+    # --- the result ----------------------------------------------------------
+    def result(self, stop_reason: str = "callback") -> SimResult:
+        """The run so far as a `SimResult` (the state goes on: call `advance` again
+        for more, and `result` for a longer one)."""
+        st, num = self.stepper, self.case.numerics
+        if not self.snap_t or self.snap_t[-1] < st.t_s:
+            self._snapshot()
+        k_out = st.n_samples
+        t_out = (np.arange(k_out) + 1) / num.force_rate_hz
+        l_out = st.out.length[:k_out].copy()
+        p_out = st.out.force[:k_out].copy()
+        tip_out = st.out.tip[:k_out].copy()
+        speed = np.zeros(k_out)
+        for i, (k0, v) in enumerate(self.phases):
+            k1 = self.phases[i + 1][0] if i + 1 < len(self.phases) else k_out
+            speed[k0:k1] = v
+        k_in = self.inject_samples
+        p_h = p_h_std = None
+        coverage = 0.0
+        p_before = None
+        l_tip = self.l_tip
+        if self.l_h is not None:
+            p_h, p_h_std, coverage = force_window(l_out[:k_in], p_out[:k_in], self.l_h)
+            p_before, _, _ = force_window(l_out[:k_in], p_out[:k_in], self.l_h - 0.01, 0.01)
+            if l_tip is None:
+                l_tip = tip_stop_length(l_out[:k_in], tip_out[:k_in], after_m=self.l_h)
+        centreline = np.stack(self.snap_x)
+        snap_l_arr = np.array(self.snap_l)
+        dr = self.case.dr_m
+        events = Events(
+            l_s_m=sinusoidal_onset_length(snap_l_arr, centreline, dr),
+            l_h_m=self.l_h,
+            t_h_s=self.t_h,
+            P_h_n=p_h,
+            P_h_std_n=p_h_std,
+            l_l_self_contact_m=self.l_self,
+            l_l_tip_stop_m=l_tip,
+            stop_reason=stop_reason,
+        )
+        wall = time.perf_counter() - self.wall0
+        from sim import __version__
+
+        p = self.params
+        cnt = st.counters
+        metadata: dict[str, Any] = {
+            "source": "simulation",
+            "software_version": __version__,
+            "injector": num.injector,
+            "injector_line": "pipe bottom, z = -(dr + resting sink), parallel to the axis",
+            "injector_height_m": self.z_inj,
+            "dt_s": self.dt,
+            "dt_crit_s": self.limit.dt_crit_s,
+            "dt_limits": self.limit.describe(),
+            "n_elements": self.n,
+            "element_length_m": num.element_length_m,
+            "contact_law": num.contact_law,
+            "contact_stiffness_n_m2": self.case.contact_stiffness_n_m2,
+            "contact_damping_n_s_m2": p.c_wall,
+            "max_penetration_over_dr": float(cnt.max_pen[0]),
+            "self_contact_model": (
+                "capsule-capsule penalty with damping and Coulomb friction"
+                if p.self_on
+                else "none: the run ends at the first self-contact"
+            ),
+            "self_contact_stiffness_n_m2": p.k_self,
+            "self_contact_damping_n_s_m2": p.c_self,
+            "self_contact_friction": p.mu_self,
+            "self_contact_gap_elements": p.self_gap,
+            "max_self_penetration_over_d": float(cnt.max_self_pen[0]),
+            "self_contact_list_builds": int(cnt.n_builds[0]),
+            "seed": num.seed,
+            "imperfection_force_n": p.imp_force,
+            "imperfection_decay_s": num.imperfection_decay_s,
+            "material_damping_s": num.material_damping_s,
+            "rotary_inertia_scale": num.rotary_inertia_scale,
+            "steps": st.it,
+            "element_steps": self.element_steps,
+            "wall_time_s": wall,
+            "ns_per_element_step": wall * 1e9 / max(1, self.element_steps),
+            "P_h_window_coverage": coverage,
+            "P_h_before_n": p_before,
+            "helical_criterion": f"free node above z = {num.top_height_fraction:g} dr",
+            "tip_stop_criterion": "tip advanced < 5 % of the last 3 cm injected",
+            "speed_phases": [{"first_sample": k0, "speed_m_s": v} for k0, v in self.phases],
+            "self_contact": None
+            if self.contact_info is None
+            else {
+                "distance_m": self.contact_info[0],
+                "element_a": self.contact_info[1],
+                "element_b": self.contact_info[2],
+            },
+        }
+        return SimResult(
+            case=self.case,
+            t_s=t_out,
+            injected_length_m=l_out,
+            force_n=p_out,
+            tip_x_m=tip_out,
+            snapshot_t_s=np.array(self.snap_t),
+            snapshot_length_m=snap_l_arr,
+            centreline_m=centreline,
+            contact=np.stack(self.snap_c),
+            events=events,
+            metadata=metadata,
+            director_d1=np.stack(self.snap_d1),
+            speed_m_s=speed,
+        )
+
+
 def simulate(
     case: Case,
     *,
@@ -193,207 +546,58 @@ def simulate(
     target length injected. stop(t_s, injected_length_m) -> True ends the run
     ("callback"). stop_after_helical_m: end the run that much injection after
     helical initiation ("helical_initiation"; 0.02 covers the P_h window).
-    The run also ends at lock-up (if `numerics.stop_at_lockup`), at the target
-    length, or at `numerics.max_time_s`.
+    The injection also ends at lock-up (if `numerics.stop_at_lockup`: with
+    self-contact `numerics.lockup_overrun_m` past the tip stop, without it at
+    the first self-contact), at the target length, or at `numerics.max_time_s`;
+    then come the feed hold (`injection.hold_s`) and the withdrawal
+    (`injection.withdraw_speed_m_s`, to `injection.withdraw_to_m`), if set.
+    The stop reason is the injection's, unless the callback or max_time ended
+    the run later.
     """
-    wall0 = time.perf_counter()
-    num, inj, rod = case.numerics, case.injection, case.rod
-    el = num.element_length_m
-    dt = choose_dt(case)
-    limit = step_limit(case)
-    n = math.ceil(inj.target_length_m / el) + SPARE_ELEMENTS
-    l_start = START_ELEMENTS * el
-    v = inj.speed_m_s
-    max_time = num.max_time_s
-    if max_time is None:
-        max_time = 1.5 * (inj.target_length_m - l_start) / v + 0.5
-    n_out = math.ceil(max_time * num.force_rate_hz) + 4
-    _check_size(case, n, max_time)
-
-    props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
-    p = build_params(case, dt)
-    z_inj = p.z_inj
-    state = straight_state(props, (l_start - n * el, 0.0, z_inj))
-    stepper = Stepper(props, state, p, seed=num.seed, n_out=n_out, length_m=l_start)
-
-    snap_t: list[float] = []
-    snap_l: list[float] = []
-    snap_x: list[np.ndarray] = []
-    snap_c: list[np.ndarray] = []
-    snap_d1: list[np.ndarray] = []
-    dr = case.dr_m
-
-    def snapshot(length: float) -> None:
-        x = state.x.copy()
-        i0 = stepper.i0 if stepper.it > 0 else n - START_ELEMENTS
-        _upstream_line(x, i0, length, el, n, z_inj)
-        snap_t.append(stepper.t_s)
-        snap_l.append(length)
-        snap_x.append(x)
-        snap_c.append(np.hypot(x[1], x[2]) >= dr)
-        snap_d1.append(state.q[0].astype(np.float32))
-
+    num, inj = case.numerics, case.injection
+    run = Injection(case)
     update, bar = _progress_bar(progress, inj.target_length_m)
-    steps_per_snap = 1.0 / (num.snapshot_rate_hz * dt)
-    # events and stop conditions are checked between numba calls: at least at the
-    # frame rate, whatever the snapshot rate (identical chunks at the default rate)
-    steps_per_check = math.ceil(1.0 / (max(num.snapshot_rate_hz, FRAME_RATE_HZ) * dt))
-    it_max = int(max_time / dt)
-    k_snap = 0
-    l_h: float | None = None
-    t_h: float | None = None
-    l_self: float | None = None
-    contact_info: tuple[float, int, int] | None = None
-    l_tip: float | None = None
-    top_checks = 0
-    z_top = p.z_top
-    reason = "max_time"
-    element_steps = 0
+
+    def injecting() -> str | None:
+        length = run.length
+        update(min(1.0, length / inj.target_length_m))
+        if num.stop_at_lockup:
+            if not num.self_contact and run.l_self is not None:
+                return "lockup"
+            grace = num.lockup_overrun_m if num.self_contact else TIP_STOP_GRACE_M
+            if run.l_tip is not None and length > run.l_tip + grace:
+                return "lockup"
+        if (
+            stop_after_helical_m is not None
+            and run.l_h is not None
+            and length >= run.l_h + stop_after_helical_m
+        ):
+            return "helical_initiation"
+        if length >= inj.target_length_m:
+            return "target_length"
+        if stop is not None and stop(run.t_s, length):
+            return "callback"
+        return None
+
+    def user_stop() -> str | None:
+        return "callback" if stop is not None and stop(run.t_s, run.length) else None
+
     try:
-        while True:
-            length = stepper.length
-            if stepper.it >= math.ceil(k_snap * steps_per_snap):
-                snapshot(length)
-                k_snap += 1
-            it_end = min(math.ceil(k_snap * steps_per_snap), stepper.it + steps_per_check, it_max)
-            i_before = stepper.i0 if stepper.it > 0 else n - START_ELEMENTS
-            steps = it_end - stepper.it
-            status = stepper.advance(it_end)
-            element_steps += steps * (n - i_before)
-            length = stepper.length
-            if status in (K.NON_FINITE, K.STRAIN):
-                raise _blow_up(case, stepper, status, length)
-            if status == K.OUTPUT_FULL:
-                reason = "max_time"
-                break
-            i0 = stepper.i0
-            cnt = stepper.counters
-            if t_h is None and cnt.it_top[0] >= 0:
-                # a candidate: confirmed once a free node is still at the top at
-                # TOP_PERSIST_CHECKS checks in a row (a hop across a small gap is not
-                # a helix); otherwise the kernel looks again
-                if np.any(state.x[2, i0 + 2 :] > z_top):
-                    top_checks += 1
-                else:
-                    top_checks = 0
-                    cnt.it_top[0] = -1
-                if top_checks >= TOP_PERSIST_CHECKS:
-                    t_h = int(cnt.it_top[0]) * dt
-                    l_h = l_start + v * t_h
-            if l_h is not None and l_self is None:
-                touching, dist, a, b = self_contact(state.x, i0, rod.diameter_m, dr, el)
-                if touching:
-                    l_self = length
-                    contact_info = (dist, a, b)
-            if l_h is not None and l_tip is None:
-                k_out = stepper.n_samples
-                out = stepper.out
-                l_tip = tip_stop_length(out.length[:k_out], out.tip[:k_out], after_m=l_h)
-            update(min(1.0, length / inj.target_length_m))
-            if num.stop_at_lockup and l_self is not None:
-                reason = "lockup"
-                break
-            if num.stop_at_lockup and l_tip is not None and length > l_tip + TIP_STOP_GRACE_M:
-                reason = "lockup"
-                break
-            if (
-                stop_after_helical_m is not None
-                and l_h is not None
-                and length >= l_h + stop_after_helical_m
-            ):
-                reason = "helical_initiation"
-                break
-            if length >= inj.target_length_m:
-                reason = "target_length"
-                break
-            if stop is not None and stop(stepper.t_s, length):
-                reason = "callback"
-                break
-            if stepper.it >= it_max:
-                reason = "max_time"
-                break
+        reason = run.run(None, inj.speed_m_s, until=injecting) or "max_time"
+        if reason not in ("callback", "max_time", "helical_initiation"):
+            later: str | None = None
+            if inj.hold_s > 0:
+                later = run.run(inj.hold_s, 0.0, until=user_stop)
+            if later is None and inj.withdraw_speed_m_s > 0:
+                floor = max(inj.withdraw_to_m, run.l_start)
+
+                def withdrawn() -> str | None:
+                    return "withdrawn" if run.length <= floor else user_stop()
+
+                later = run.run(None, -inj.withdraw_speed_m_s, until=withdrawn)
+            if later in ("callback", "max_time"):
+                reason = later
     finally:
         if bar is not None:
             bar.close()
-    length = stepper.length
-    if not snap_t or snap_t[-1] < stepper.t_s:
-        snapshot(length)
-
-    k_out = stepper.n_samples
-    t_out = (np.arange(k_out) + 1) / num.force_rate_hz
-    l_out = stepper.out.length[:k_out].copy()
-    p_out = stepper.out.force[:k_out].copy()
-    tip_out = stepper.out.tip[:k_out].copy()
-    p_h = p_h_std = None
-    coverage = 0.0
-    p_before = None
-    if l_h is not None:
-        p_h, p_h_std, coverage = force_window(l_out, p_out, l_h)
-        p_before, _, _ = force_window(l_out, p_out, l_h - 0.01, 0.01)
-        if l_tip is None:
-            l_tip = tip_stop_length(l_out, tip_out, after_m=l_h)
-    centreline = np.stack(snap_x)
-    snap_l_arr = np.array(snap_l)
-    events = Events(
-        l_s_m=sinusoidal_onset_length(snap_l_arr, centreline, dr),
-        l_h_m=l_h,
-        t_h_s=t_h,
-        P_h_n=p_h,
-        P_h_std_n=p_h_std,
-        l_l_self_contact_m=l_self,
-        l_l_tip_stop_m=l_tip,
-        stop_reason=reason,
-    )
-    wall = time.perf_counter() - wall0
-    from sim import __version__
-
-    metadata: dict[str, Any] = {
-        "source": "simulation",
-        "software_version": __version__,
-        "injector": num.injector,
-        "injector_line": "pipe bottom, z = -(dr + resting sink), parallel to the axis",
-        "injector_height_m": z_inj,
-        "dt_s": dt,
-        "dt_crit_s": limit.dt_crit_s,
-        "dt_limits": limit.describe(),
-        "n_elements": n,
-        "element_length_m": el,
-        "contact_law": num.contact_law,
-        "contact_stiffness_n_m2": case.contact_stiffness_n_m2,
-        "contact_damping_n_s_m2": p.c_wall,
-        "max_penetration_over_dr": float(stepper.counters.max_pen[0]),
-        "seed": num.seed,
-        "imperfection_force_n": p.imp_force,
-        "imperfection_decay_s": num.imperfection_decay_s,
-        "material_damping_s": num.material_damping_s,
-        "rotary_inertia_scale": num.rotary_inertia_scale,
-        "steps": stepper.it,
-        "element_steps": element_steps,
-        "wall_time_s": wall,
-        "ns_per_element_step": wall * 1e9 / max(1, element_steps),
-        "P_h_window_coverage": coverage,
-        "P_h_before_n": p_before,
-        "helical_criterion": f"free node above z = {num.top_height_fraction:g} dr",
-        "tip_stop_criterion": "tip advanced < 5 % of the last 3 cm injected",
-        "self_contact": None
-        if contact_info is None
-        else {
-            "distance_m": contact_info[0],
-            "element_a": contact_info[1],
-            "element_b": contact_info[2],
-        },
-    }
-    return SimResult(
-        case=case,
-        t_s=t_out,
-        injected_length_m=l_out,
-        force_n=p_out,
-        tip_x_m=tip_out,
-        snapshot_t_s=np.array(snap_t),
-        snapshot_length_m=snap_l_arr,
-        centreline_m=centreline,
-        contact=np.stack(snap_c),
-        events=events,
-        metadata=metadata,
-        director_d1=np.stack(snap_d1),
-    )
+    return run.result(reason)

@@ -18,7 +18,15 @@ from typing import Any
 import numpy as np
 
 from sim.engine import kernels as K
-from sim.engine.kernels import Counters, Output, Params, RodProps, RodState, Scratch
+from sim.engine.kernels import (
+    Counters,
+    Output,
+    Params,
+    RodProps,
+    RodState,
+    Scratch,
+    SelfContact,
+)
 from sim.model import Rod
 
 __all__ = [
@@ -105,6 +113,11 @@ def straight_state(props: RodProps, start_m: tuple[float, float, float]) -> RodS
     return RodState(x=x, v=np.zeros((3, n + 1)), q=q, om=np.zeros((3, n)))
 
 
+SELF_PAIRS_PER_NODE = 48
+"""Capacity of the self-contact candidate list per node (a full list stops the
+run with kernels.SELF_LIST_FULL)."""
+
+
 def _one(dtype: Any, value: Any = 0) -> np.ndarray:
     return np.full(1, value, dtype=dtype)
 
@@ -122,6 +135,7 @@ class Stepper:
     length_m: float = 0.0
     counters: Counters = field(init=False)
     scratch: Scratch = field(init=False)
+    self_contact: SelfContact = field(init=False)
     out: Output = field(init=False)
 
     def __post_init__(self) -> None:
@@ -136,6 +150,7 @@ class Stepper:
             it0=_one(i8),
             it_top=_one(i8, -1),
             top_node=_one(i8),
+            top_length=_one(f8, math.nan),
             bad=_one(i8),
             bad_strain=_one(f8),
             i0=_one(i8),
@@ -144,6 +159,14 @@ class Stepper:
             p_sum=_one(f8),
             p_now=_one(f8),
             max_pen=_one(f8),
+            n_pairs=_one(i8, -1),
+            n_active=_one(i8),
+            n_builds=_one(i8),
+            built_i0=_one(i8, -1),
+            self_it=_one(i8, -1),
+            self_length=_one(f8, math.nan),
+            self_pair=np.full(2, -1, dtype=i8),
+            max_self_pen=_one(f8),
             rng=_one(np.uint64, rng0),
         )
         self.scratch = Scratch(
@@ -157,11 +180,35 @@ class Stepper:
             sig_prev=np.zeros((3, n)),
             kap_prev=np.zeros((3, n - 1)),  # strains of the straight start
         )
+        cap = SELF_PAIRS_PER_NODE * (n + 1) if self.params.self_on else 1
+        m = n if self.params.self_on else 1
+        self.self_contact = SelfContact(
+            pairs=np.zeros((2, cap), dtype=i8),
+            x_ref=np.zeros((3, m + 1)),
+            cell=np.zeros(m, dtype=i8),
+            start=np.zeros(m + 2, dtype=i8),
+            fill=np.zeros(m + 2, dtype=i8),
+            order=np.zeros(m, dtype=i8),
+            active=np.zeros(cap, dtype=i8),
+            geo=np.zeros((6, cap)),
+        )
         self.out = Output(np.zeros(self.n_out), np.zeros(self.n_out), np.zeros(self.n_out))
 
     def set(self, **changes: Any) -> None:
-        """Change parameters between calls, e.g. ``stepper.set(tip_fx=-1e-3)``."""
-        self.params = make_params(self.params, **changes)
+        """Change parameters between calls, e.g. ``stepper.set(tip_fx=-1e-3)``
+        (self-contact can be switched on only if the stepper was made with it)."""
+        new = make_params(self.params, **changes)
+        if new.self_on and self.self_contact.cell.shape[0] < self.props.n_elements:
+            raise ValueError("self_on: make the Stepper with self_on to allocate its lists")
+        self.params = new
+
+    def set_speed(self, speed_m_s: float) -> None:
+        """The injection speed from the next step on (MODE_INJECT; < 0 withdraws,
+        0 holds): the injected length goes on from where it is."""
+        c = self.counters
+        c.length0[0] = c.length[0]
+        c.it0[0] = c.it[0]
+        self.set(v_inj=speed_m_s)
 
     @property
     def dt(self) -> float:
@@ -199,9 +246,10 @@ class Stepper:
                 self.params,
                 self.counters,
                 self.scratch,
+                self.self_contact,
                 self.out,
                 int(it_end),
-            )  # fmt: skip
+            )
         )
 
     def run_for(self, seconds: float) -> int:

@@ -1,0 +1,176 @@
+"""Contact of the rod with itself, and injection at a changing speed.
+
+Two capsules against the closed form of the penalty law (force, damping,
+friction), a drop that must not pass through; a straight rod held and pulled
+back (P = -mu w l, Eq. 6 with the sign of the motion). The run of the paper's
+case through lock-up is marked slow.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.engine import kernels as K
+from sim.engine.run import Injection, simulate
+from sim.engine.state import Stepper, make_params, rod_props
+from sim.presets import DEFAULT, PAPER_ROD
+from sim.theory import predict
+
+ROD = PAPER_ROD
+D = ROD.diameter_m
+L = 10 * D  # length of the two touching elements
+K_SELF = 2e5  # N/m^2
+
+
+def two_capsules(delta: float, *, mu: float = 0.0, c: float = 0.0) -> Stepper:
+    """Element 0 along x at z = 0 and element 4 along y above its middle at
+    z = d - delta; elements 1-3 climb far away (no other pair is within d).
+    No elastic forces, no gravity: the nodes only feel the contact."""
+    props = rod_props(ROD, 5, L)._replace(shear_k=np.zeros(3), bend_k=np.zeros(3))
+    x = np.array(
+        [
+            [0.0, L, L, L / 2, L / 2, L / 2],
+            [0.0, 0.0, 0.0, -L / 2, -L / 2, L / 2],
+            [0.0, 0.0, 10 * L, 10 * L, D - delta, D - delta],
+        ]
+    )
+    q = np.repeat(np.eye(3)[:, :, None], 5, axis=2).copy()
+    state = K.RodState(x=x, v=np.zeros((3, 6)), q=q, om=np.zeros((3, 5)))
+    p = make_params(
+        dt=1e-6, mode=K.MODE_FIXED, max_strain=1e9, radius=D / 2, el_len=L,
+        self_on=True, k_self=K_SELF, c_self=c, mu_self=mu, self_gap=2, skin=0.25 * D,
+    )  # fmt: skip
+    return Stepper(props, state, p, n_out=10**5)
+
+
+def test_penalty_force_of_two_crossing_capsules():
+    delta = 0.01 * D
+    s = two_capsules(delta)
+    assert s.advance(1) == K.OK
+    force = K_SELF * L * delta  # per element pair, shared by each element's two nodes
+    m = s.props.mass
+    dv = s.state.v[2]
+    assert dv[4] * m[4] / s.dt == pytest.approx(force / 2, rel=1e-6)
+    assert dv[5] * m[5] / s.dt == pytest.approx(force / 2, rel=1e-6)
+    assert dv[0] * m[0] / s.dt == pytest.approx(-force / 2, rel=1e-6)
+    assert np.abs(s.state.v[:2]).max() < 1e-12 * abs(dv).max()  # along the normal only
+    assert np.abs(dv[1:4]).max() == pytest.approx(abs(dv[1]), rel=1e-9)  # nodes 2, 3 free
+    assert dv[2] == dv[3] == 0.0
+    c = s.counters
+    assert c.self_pair.tolist() == [0, 4] and c.n_active[0] == 1
+    assert c.max_self_pen[0] == pytest.approx(delta / D, rel=1e-6)
+
+
+def test_contact_damping_adds_c_times_closing_speed():
+    delta, c, w = 0.01 * D, 50.0, 0.02
+    s = two_capsules(delta, c=c)
+    s.state.v[2, 4:6] = -w  # element 4 moving down onto element 0
+    assert s.advance(1) == K.OK
+    m4 = s.props.mass[4]
+    expected = (K_SELF * L * delta + c * L * w) / 2
+    assert (s.state.v[2, 4] + w) * m4 / s.dt == pytest.approx(expected, rel=1e-6)
+
+
+def test_no_contact_beyond_the_diameter():
+    s = two_capsules(-0.01 * D)  # 1 % of d apart
+    assert s.advance(5) == K.OK
+    assert np.abs(s.state.v).max() == 0.0
+    assert s.counters.self_it[0] == -1 and s.counters.n_pairs[0] >= 1  # a candidate
+
+
+def test_friction_between_sliding_capsules_is_coulomb():
+    # Element 4 pressed onto element 0 slides along x: the tangential impulse per
+    # step is mu N dt (slip) and never reverses the slip.
+    delta, mu, u = 0.01 * D, 0.5, 0.05
+    s = two_capsules(delta, mu=mu)
+    s.state.v[0, 4:6] = u
+    assert s.advance(1) == K.OK
+    n_force = K_SELF * L * delta
+    m = s.props.mass
+    # the impulse on element 4 (-J) against its slip, on element 0 (+J) along it
+    j4 = (s.state.v[0, 4] - u) * m[4] + (s.state.v[0, 5] - u) * m[5]
+    j0 = s.state.v[0, 0] * m[0] + s.state.v[0, 1] * m[1]
+    assert -j4 == pytest.approx(mu * n_force * s.dt, rel=1e-6)
+    assert j0 == pytest.approx(mu * n_force * s.dt, rel=1e-6)
+    assert s.state.v[0, 4] > s.state.v[0, 0]  # still slipping the same way
+
+
+def test_a_falling_capsule_does_not_pass_through():
+    # Dropped at 0.3 m/s (faster than anything in the pipe but the snap to the
+    # top) from just above: the penalty stops it within 5 % of d and throws it
+    # back, slower (damped).
+    zeta = 0.6
+    m_len = ROD.mass_per_length
+    s = two_capsules(-0.002 * D, c=2 * zeta * math.sqrt(K_SELF * m_len))
+    s.state.v[2, 4:6] = -0.3
+    s.set(dt=2e-6)
+    lowest = math.inf
+    for _ in range(400):
+        assert s.advance(s.it + 5) == K.OK
+        lowest = min(lowest, s.state.x[2, 4] - s.state.x[2, 0])
+    assert lowest > 0.95 * D
+    assert 0.0 < s.state.v[2, 4] - s.state.v[2, 0] < 0.3  # bounced, damped
+
+
+def short_straight(length_m: float = 0.3) -> Injection:
+    case = DEFAULT.with_overrides({"injection.target_length_m": length_m + 0.05})
+    return Injection(case)
+
+
+def test_hold_relaxes_and_withdrawal_pulls_mu_w_l():
+    # straight on the bottom (l < l_s): P = mu w l in, 0 < P < mu w l while held
+    # (static friction keeps some), P = -mu w l on the way out (Eq. 6, sign of v)
+    mu_w = DEFAULT.friction.mu * DEFAULT.rod.weight_per_length
+    run = short_straight()
+    assert run.advance(2.9, 0.1)
+    l_in = run.length
+    k_in = run.stepper.n_samples
+    out = run.stepper.out
+    assert out.force[k_in - 20 : k_in].mean() == pytest.approx(mu_w * l_in, rel=0.03)
+    assert run.advance(0.3, 0.0)
+    assert run.length == pytest.approx(l_in, abs=1e-12)
+    tip = run.tip_x_m
+    assert run.advance(0.2)
+    assert abs(run.tip_x_m - tip) < 1e-5  # at rest
+    assert np.abs(run.state.v[:, run.stepper.i0 :]).max() < 1e-3
+    k_hold = run.stepper.n_samples
+    assert -0.05 * mu_w * l_in < out.force[k_hold - 10 : k_hold].mean() < 1.05 * mu_w * l_in
+    assert run.advance(1.5, -0.1)
+    k = run.stepper.n_samples
+    assert out.length[k - 1] == pytest.approx(l_in - 0.15, abs=2e-3)
+    # the last 10 cm pulled out (the nodes taken back at the injector jolt P: average)
+    ratio = out.force[k - 1000 : k] / (mu_w * out.length[k - 1000 : k])
+    assert ratio.mean() == pytest.approx(-1.0, abs=0.05)
+    r = run.result()
+    assert r.speed_m_s is not None and set(np.unique(r.speed_m_s)) == {-0.1, 0.0, 0.1}
+
+
+@pytest.mark.slow
+def test_d12_through_lockup_and_out_again():
+    # Through lock-up to the overrun, then out: no self-penetration beyond 5 % of
+    # d, the tip stops (lock-up by the experiments' definition) while P climbs,
+    # the first self-contact is reported beside it.
+    case = DEFAULT.with_overrides(
+        {"injection.withdraw_speed_m_s": 0.1, "injection.withdraw_to_m": 0.5}
+    )
+    r = simulate(case)
+    ev = r.events
+    pred = predict(case)
+    assert ev.stop_reason == "lockup"
+    assert ev.l_h_m is not None and ev.l_l_tip_stop_m is not None
+    assert ev.l_l_self_contact_m is not None and ev.l_h_m < ev.l_l_self_contact_m
+    assert ev.l_h_m < ev.l_l_tip_stop_m < 2 * pred["l_l"]
+    assert r.metadata["max_self_penetration_over_d"] < 0.05
+    assert r.speed_m_s is not None
+    inj = r.speed_m_s > 0
+    l_in, p_in = r.injected_length_m[inj], r.force_n[inj]
+    end = l_in.max()
+    assert end == pytest.approx(ev.l_l_tip_stop_m + case.numerics.lockup_overrun_m, abs=0.02)
+    late = p_in[l_in > end - 0.02].mean()
+    assert late > 3 * pred["P_h"]  # steep after lock-up
+    out = r.speed_m_s < 0
+    assert r.injected_length_m[out].min() <= 0.5 + 1e-3
+    assert np.median(r.force_n[out]) < 0  # pulled
