@@ -19,6 +19,7 @@ STOP_REASONS = (
     "helical_initiation",
     "interrupted",
 )
+"""Why the injection ended (a withdrawal after it keeps the injection's reason)."""
 
 
 @dataclass(frozen=True)
@@ -66,11 +67,13 @@ class SimResult:
     events: Events
     metadata: dict[str, Any]
     director_d1: np.ndarray | None = None
+    speed_m_s: np.ndarray | None = None  # (n,) injection speed (< 0: withdrawal, 0: hold)
 
     def save_npz(self, path: str | Path | BinaryIO) -> Path | BinaryIO:
         """Save the arrays with numpy (`np.load`): keys t_s, injected_length_m,
         force_n, tip_x_m, snapshot_t_s, snapshot_length_m, centreline_m, contact,
-        director_d1 (if any), and JSON strings events_json, metadata_json, case_toml.
+        director_d1 and speed_m_s (if any), and JSON strings events_json, metadata_json,
+        case_toml.
 
         `path` may be an open binary file (`sim.recording.files.atomic_output`)."""
         arrays: dict[str, Any] = {
@@ -88,6 +91,8 @@ class SimResult:
         }
         if self.director_d1 is not None:
             arrays["director_d1"] = self.director_d1
+        if self.speed_m_s is not None:
+            arrays["speed_m_s"] = self.speed_m_s
         if not isinstance(path, str | Path):
             np.savez_compressed(path, **arrays)
             return path
