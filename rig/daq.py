@@ -31,6 +31,8 @@ from rig.config import LoadCellCalibration
 from rig.errors import DeviceError, LinkLost, RigError
 
 PROTOCOL_VERSION = 1
+COMMAND_MAX_BYTES = 15
+"""A command line longer than this (before its newline) is ignored (docs/daq-protocol.md)."""
 SYNC = b"\xa5\x5a"
 FRAME_LEN = 11
 TYPE_SAMPLE = 0x01
@@ -289,6 +291,7 @@ class DaqInfo:
     bits: int
     device_id: str
     line: str
+    build: str = "?"  # `build=`: the firmware's build (e.g. its git commit), when it says
 
 
 @dataclass(frozen=True)
@@ -328,6 +331,7 @@ def parse_version_line(line: str) -> DaqInfo:
             bits=int(kv.get("bits", "24")),
             device_id=kv.get("id", "?"),
             line=line.strip(),
+            build=kv.get("build", "?"),
         )
     except (KeyError, ValueError):
         raise DeviceError(f"load cell DAQ: handshake lacks rate_hz: {line.strip()!r}") from None

@@ -50,6 +50,7 @@ class RigDevices:
             "loadcell": {
                 "port": str(getattr(daq.port, "port", "?")),
                 "firmware": daq.info.firmware if daq.info else "?",
+                "build": daq.info.build if daq.info else "?",
                 "device_id": daq.info.device_id if daq.info else "?",
                 "protocol": str(daq.info.protocol) if daq.info else "?",
                 "rate_hz": f"{daq.info.rate_hz:g}" if daq.info else "?",

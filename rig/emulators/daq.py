@@ -11,13 +11,14 @@ number was written (`sent_ns`) and was sampled (`sample_time_ns`).
 from __future__ import annotations
 
 import array
+import math
 import threading
 from collections.abc import Callable
 
 import numpy as np
 
 from rig.clock import Clock
-from rig.daq import PROTOCOL_VERSION, encode_sample
+from rig.daq import COMMAND_MAX_BYTES, PROTOCOL_VERSION, encode_sample
 from rig.emulators.physics import ForcePhysics
 from rig.emulators.pty import PtyPort
 
@@ -43,6 +44,7 @@ class DaqEmulator:
         protocol_version: int = PROTOCOL_VERSION,
         firmware: str = "emu-1.0",
         device_id: str = "EMU-DAQ-0001",
+        build: str = "emulator",
     ) -> None:
         self.port = port
         self.clock = clock
@@ -57,7 +59,8 @@ class DaqEmulator:
         self.resolution_n = resolution_n
         self.rng = np.random.default_rng(seed)
         self.version_line = (
-            f"LCDAQ {protocol_version} fw={firmware} rate_hz={rate_hz:g} bits=24 id={device_id}\n"
+            f"LCDAQ {protocol_version} fw={firmware} rate_hz={rate_hz:g} bits=24 id={device_id} "
+            f"build={build}\n"
         )
         self.streaming = False
         self.t_start_ns = 0
@@ -120,7 +123,8 @@ class DaqEmulator:
         )
 
     def counts_for(self, force_n: float) -> int:
-        c = round(self.zero_counts + force_n * self.counts_per_n)
+        # Half-way rounds up, as the firmware's ADC model does (round() would go to even).
+        c = math.floor(self.zero_counts + force_n * self.counts_per_n + 0.5)
         return max(-(1 << 23), min((1 << 23) - 1, c))
 
     def _handle(self, line: str) -> None:
@@ -146,7 +150,8 @@ class DaqEmulator:
                 while b"\n" in pending:
                     raw, _, rest = pending.partition(b"\n")
                     pending = bytearray(rest)
-                    self._handle(raw.decode("ascii", "replace").strip())
+                    if len(raw) <= COMMAND_MAX_BYTES:  # as the firmware: longer lines ignored
+                        self._handle(raw.decode("ascii", "replace").strip(" \t\r"))
             if self.streaming:
                 self._emit()
 
