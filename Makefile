@@ -32,6 +32,11 @@ test: sysdeps lint
 	$(BIN)/pytest $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
 
+# The load-cell DAQ firmware for the Uno (rig/firmware/loadcell/build/loadcell.hex; needs gcc-avr).
+.PHONY: firmware
+firmware:
+	$(MAKE) -C rig/firmware/loadcell
+
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
 	$(BIN)/python benchmarks/run_all.py

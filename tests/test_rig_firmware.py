@@ -6,7 +6,10 @@ so they do not depend on how fast this machine runs simavr.
 """
 
 import re
+import shutil
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +19,7 @@ from rig.clock import Clock
 from rig.config import LoadCellCalibration
 from rig.daq import DaqLoadCell, FrameDecoder, SequenceTracker, parse_version_line
 from rig.emulators.daq import DaqEmulator
+from rig.emulators.grbl import GrblEmulator
 from rig.emulators.physics import FunctionPhysics
 from rig.emulators.pty import PtyPort
 from rig.emulators.simavr_daq import (
@@ -26,10 +30,13 @@ from rig.emulators.simavr_daq import (
     toolchain_missing,
 )
 from rig.errors import LinkLost
+from sim.cli import main
+from sim.recording import RecordingReader
 
 MISSING = toolchain_missing()
 pytestmark = pytest.mark.skipif(MISSING is not None, reason=f"firmware tests: {MISSING}")
 
+ROOT = Path(__file__).resolve().parents[1]
 FE = Ads1220FrontEnd()
 CAL = LoadCellCalibration(FE.calibration())
 PERIOD_CYCLES = F_CPU_HZ // 1000
@@ -311,3 +318,111 @@ def test_driver_reads_the_board_in_real_time(firmware):
     assert stats["dropped"] == stats["crc_errors"] == 0
     assert np.all(counts == FE.counts(0.15))
     assert drv.error is None or isinstance(drv.error, LinkLost)
+    print({k: round(v, 3) for k, v in stats.items()})
+
+
+@pytest.fixture
+def rig_toml(tmp_path, firmware):
+    """rig.toml for `lockup rig`: the simavr board as load cell, GRBL on a pty, no camera.
+
+    The injector is the project's GRBL emulator here; pointing `injector.port` at the
+    genuine GRBL build behind socat (../shared/thirdparty/build-grbl-sim.sh) is the same
+    file with another port.
+    """
+    daq = SimavrDaq(firmware, [(0.0, 0.15)], speed=1.0)  # the slack-loop tension, 0.15 N
+    gport = PtyPort()
+    grbl = GrblEmulator(gport, Clock())
+    cal = ", ".join(f"[{c!r}, {f!r}]" for c, f in FE.calibration())
+    path = tmp_path / "rig.toml"
+    path.write_text(
+        f'[injector]\nport = "{gport.device_path}"\n'
+        f'[loadcell]\nport = "{daq.device_path}"\ncalibration = [{cal}]\n'
+        "[camera]\nenabled = false\n",
+        encoding="utf-8",
+    )
+    yield path
+    grbl.close()
+    daq.close()
+
+
+def test_rig_check_reports_the_firmware_version_and_build(rig_toml, capsys):
+    assert main(["rig", "check", "--config", str(rig_toml), "--self-test-s", "0.5"]) == 0
+    out = capsys.readouterr().out
+    lc = out[out.index("loadcell:") :]
+    assert re.search(r"firmware\s+1\.0\.0\n", lc) and re.search(r"device_id\s+LC-0001\n", lc)
+    build = re.search(r"build\s+(\S+)\n", lc)
+    assert build and build.group(1) != "?"
+    assert re.search(r"load cell   \d+ samples .* 0 dropped, 0 CRC errors, force 0\.1500 N", out)
+
+
+def test_rig_run_with_the_firmware_as_load_cell(rig_toml, tmp_path, capsys):
+    path = tmp_path / "t.mcap"
+    args = ["rig", "run", "--config", str(rig_toml), "--yes", "--runs", "1",
+            "--set", "protocol.tare_s=0.5", "--set", "case.injection.target_length_m=0.05",
+            "--output", str(path)]  # fmt: skip
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "run 1: target_reached at 0.050 m, tare 0.150 N" in out, out
+    assert "DAQ: 0 dropped, 0 CRC errors" in out, out
+    with RecordingReader(path) as r:
+        meta = r.metadata["calibration"]
+        assert meta["loadcell.firmware"] == "1.0.0" and meta["loadcell.build"] != "?"
+        kinds = [e.kind for e in r.events()]
+    assert kinds.count("run_start") == 1 and kinds.count("run_end") == 1
+
+
+def _thirdparty() -> Path | None:
+    for p in (ROOT.parent / "shared" / "thirdparty", ROOT.parents[1] / "shared" / "thirdparty"):
+        if (p / "build-grbl-sim.sh").exists():
+            return p
+    return None
+
+
+@pytest.fixture(scope="module")
+def genuine_grbl(tmp_path_factory):
+    """Genuine GRBL 1.1h (grbl-sim build of the unmodified sources) behind socat on a pty."""
+    third = _thirdparty()
+    if third is None or shutil.which("socat") is None or shutil.which("gcc") is None:
+        pytest.skip("genuine GRBL: needs ../shared/thirdparty, socat and gcc")
+    work = tmp_path_factory.mktemp("grbl")
+    r = subprocess.run(
+        ["bash", str(third / "build-grbl-sim.sh"), str(work / "bin")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if r.returncode != 0:
+        pytest.skip(f"genuine GRBL build failed: {r.stdout.strip()[-200:]}")
+    link = work / "grbl"
+    exe = f"{work / 'bin' / 'grbl_sim.exe'} -n -b {work / 'block.out'}"
+    proc = subprocess.Popen(
+        ["socat", f"PTY,raw,echo=0,link={link}", f"EXEC:'{exe}',pty,raw,echo=0"], cwd=work
+    )
+    assert _wait(link.exists, 10), "socat made no pty"
+    yield str(link)
+    proc.terminate()
+    proc.wait(10)
+
+
+@pytest.mark.slow
+def test_rig_run_with_the_firmware_and_genuine_grbl(firmware, genuine_grbl, tmp_path, capsys):
+    """The issue's end-to-end case: both boards' genuine firmware, the rig's real drivers."""
+    with SimavrDaq(firmware, [(0.0, 0.15)], speed=1.0) as daq:
+        cal = ", ".join(f"[{c!r}, {f!r}]" for c, f in FE.calibration())
+        toml = tmp_path / "rig.toml"
+        toml.write_text(
+            f'[injector]\nport = "{genuine_grbl}"\n'
+            f'[loadcell]\nport = "{daq.device_path}"\ncalibration = [{cal}]\n'
+            "[camera]\nenabled = false\n",
+            encoding="utf-8",
+        )
+        args = ["rig", "run", "--config", str(toml), "--yes", "--runs", "1",
+                "--set", "protocol.tare_s=0.5", "--set", "case.injection.target_length_m=0.05",
+                "--output", str(tmp_path / "t.mcap")]  # fmt: skip
+        assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "run 1: target_reached at 0.050 m, tare 0.150 N" in out, out
+    assert "DAQ: 0 dropped, 0 CRC errors" in out, out
+    with RecordingReader(tmp_path / "t.mcap") as r:
+        meta = r.metadata["calibration"]
+    assert meta["injector.firmware"] == "Grbl 1.1h" and meta["loadcell.firmware"] == "1.0.0"
