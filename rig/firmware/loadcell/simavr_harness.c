@@ -18,7 +18,8 @@
  *   --speed X         emulated seconds per real second (default 1; 0 = as fast as it goes)
  *   --duration S      stop S emulated seconds after the first START (default: SIGTERM)
  *   --link PATH       also make PATH a symlink to the pty
- * At the end of --duration it prints "DONE cycles=<n> conversions=<n> restarted=<n> ..." and
+ * At the end of --duration it prints "DONE cycles=<n> conversions=<n> restarted=<n>
+ * awake_cycles=<n> ..." (awake: the CPU not asleep, since the first sample) and
  * keeps the pty open until SIGTERM.
  * Host -> AVR bytes go in when the UART's receive FIFO has room (simavr's XON/XOFF); AVR ->
  * host bytes are written to the pty as they leave the UART (a full pty pauses emulation).
@@ -384,8 +385,13 @@ int main(int argc, char **argv) {
     avr_cycle_count_t next_io = 0;
     int64_t span = duration >= 0 ? (int64_t)llround(duration * F_CPU) : -1;
     int state = cpu_Running;
+    avr_cycle_count_t awake = 0; /* cycles the CPU ran (not asleep) since the first sample */
     while (!stop_requested && state != cpu_Done && state != cpu_Crashed) {
+        avr_cycle_count_t before = avr->cycle;
+        int was = avr->state;
         state = avr_run(avr);
+        if (was == cpu_Running && avr->state == cpu_Running && ads.origin_cycle >= 0)
+            awake += avr->cycle - before; /* counted from the first sample on */
         if (avr->cycle < next_io) continue;
         next_io = avr->cycle + POLL_CYCLES;
         host_io();
@@ -401,8 +407,9 @@ int main(int argc, char **argv) {
     }
     pty_flush();
     if (ads.log) fclose(ads.log);
-    printf("DONE cycles=%llu conversions=%ld restarted=%ld state=%d\n",
-           (unsigned long long)avr->cycle, ads.conversions, ads.restarted, state);
+    printf("DONE cycles=%llu conversions=%ld restarted=%ld awake_cycles=%llu state=%d\n",
+           (unsigned long long)avr->cycle, ads.conversions, ads.restarted,
+           (unsigned long long)awake, state);
     fflush(stdout);
     /* The pty stays open (the board halted, the cable still in) until SIGTERM, so the host
      * reads every byte that was sent. */
