@@ -9,6 +9,11 @@ input follows a force waveform through `Ads1220FrontEnd` (the documented load ce
 and every byte the host sent, so tests can check the sample clock in emulated time.
 
 `toolchain_missing()` says why it cannot run here (no avr-gcc, no simavr headers).
+
+By hand, a board for `lockup rig run` without hardware (Ctrl-C ends it):
+
+    python -m rig.emulators.simavr_daq --link /tmp/lcdaq --force 0.15
+    # then loadcell.port = "/tmp/lcdaq" and loadcell.calibration as printed
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import math
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Sequence
@@ -122,7 +128,8 @@ class SimavrDaq:
     `wave` is (t_s, force_n) points, linear in between, t = 0 at the first sample of
     the first stream. `speed` is emulated seconds per real second (0: as fast as the
     host allows; the pty paces it). `duration_s`: the bench stops that long after the
-    first sample (None: it runs until `close()`).
+    first sample (None: it runs until `close()`). `link`: also a symlink to the pty
+    there (a fixed name for `loadcell.port`).
     """
 
     def __init__(
@@ -134,6 +141,7 @@ class SimavrDaq:
         speed: float = 1.0,
         duration_s: float | None = None,
         workdir: str | Path | None = None,
+        link: str | Path | None = None,
     ) -> None:
         self.front_end = front_end or Ads1220FrontEnd()
         self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="simavr-daq-")
@@ -153,6 +161,8 @@ class SimavrDaq:
         ]  # fmt: skip
         if duration_s is not None:
             cmd += ["--duration", repr(duration_s)]
+        if link is not None:
+            cmd += ["--link", str(link)]
         self.process = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
@@ -227,3 +237,33 @@ class SimavrDaq:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the firmware in simavr at real speed on a pty until Ctrl-C (or SIGTERM)."""
+    import argparse
+    import signal
+
+    p = argparse.ArgumentParser(prog="python -m rig.emulators.simavr_daq", description=main.__doc__)
+    p.add_argument("--link", help="make this path a symlink to the pty")
+    p.add_argument("--force", type=float, default=0.0, help="constant force on the cell, N")
+    p.add_argument("--build-dir", default=str(FIRMWARE_DIR / "build"))
+    args = p.parse_args(argv)
+    reason = toolchain_missing()
+    if reason:
+        print(f"error: {reason}", file=sys.stderr)
+        return 2
+    fe = Ads1220FrontEnd()
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with SimavrDaq(build_firmware(args.build_dir), [(0.0, args.force)], link=args.link) as daq:
+        cal = ", ".join(f"[{c!r}, {f!r}]" for c, f in fe.calibration())
+        print(f'loadcell.port = "{args.link or daq.device_path}"')
+        print(f"loadcell.calibration = [{cal}]", flush=True)
+        with contextlib.suppress(KeyboardInterrupt):
+            stop.wait()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
