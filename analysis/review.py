@@ -3,33 +3,42 @@ simulation and theory in rerun, laid out by a blueprint.
 
     write_review("run.mcap", "run-review.rrd", simulate=True)   # -> Path
 
-What the .rrd holds (every row on two timelines: "time", a duration since the
-start of injection, and "injected_um", the injected length in micrometres; the
-series are sent as columns, one call per entity):
+What the .rrd holds (rows of the injection on two timelines: "time", a duration
+since the start of injection, and "injected_mm", the injected length in
+millimetres; the tare before it is on "time" only; series are sent as columns,
+one call per entity; forces in mN, lengths in m):
 
     /camera/image                    EncodedImage: the recording's JPEG frames, as recorded
     /camera/tracked                  LineStrips2D: the tracked centreline over each frame
-    /world/pipe                      Cylinders3D: the pipe, transparent
-    /world/rod/sim (+ /contact)      LineStrips3D: the simulated rod (Points3D: wall contact)
-    /world/rod/exp (+ /contact)      LineStrips3D: the recording's rod shapes, or for a filmed
-                                     run the side view's tracked centreline at y = 0
-    /plots/force/experiment          Scalars: the tared 1 kHz force P
-    /plots/force/experiment_mean     Scalars: P(l) in 1 mm bins of injection
-    /plots/force/simulation(_mean)   Scalars: the same for the simulation
-    /plots/force/theory              Scalars: Eqs. 6 and 8 against injected length
-    /plots/force/markers/<event>     Scalars as points: l_h and l_l of each source, at P(l)
-    /events                          TextLog: the recording's and the detected events
+    /camera/simulation               LineStrips2D: the simulated rod through the same camera
+    /world/pipe (+ /injector)        Cylinders3D: the pipe, transparent; the injector's face
+    /world/rod/simulation (+ /contact)  LineStrips3D: the simulated rod (Points3D: the
+                                     injected nodes touching the wall)
+    /world/rod/experiment (+ /contact)  the recording's rod shapes, where it has them
+    /world/side_view_track           LineStrips3D: for a filmed run without shapes, the side
+                                     view's tracked centreline (x, z), drawn on a plane
+                                     behind the pipe and labelled: a projection, not a shape
+    /plots/P/{experiment,simulation} Scalars: P(l) in 1 mm bins of injection, mN
+    /plots/P/theory                  Scalars: Eqs. 6 and 8 against injected length
+    /plots/P/events/<source>_<l_h|l_l>  points: each value of the summary table, at P(l)
+    /plots/P_1khz/{experiment,simulation}  Scalars: the tared 1 kHz force, mN
+    /events                          TextLog: the recording's events (values with units),
+                                     the table's values, the simulation's events, theory
     /summary                         TextDocument: the l_h / P_h / l_l / mu table
 
-Select the "injected_um" timeline (the default) to read the plot as P against l.
+The blueprint opens on the "injected_mm" timeline at the end of the run: the plot
+shows the whole injection (not the viewer's window around the cursor) with the
+y axis on the comparison (the simulation's post-lock-up spikes beyond it), the
+3-D view looks down the pipe from behind the injector, and play replays the
+injection in real time (fps = the injection speed in mm/s).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -45,15 +54,23 @@ from analysis.replay import (
     SIMULATION_RGBA,
     THEORY_RGBA,
     Rerun,
+    event_level,
+    event_text,
+    injected_contacts,
     open_viewer,
+    pipe_eye,
+    quiet_panels,
     rod_points,
+    whole_run_axis,
 )
 from sim import theory
 from sim.model import Case
 from sim.recording import RecordingReader
 
 SIM_EXTRA_M = 0.05
-"""`--simulate` injects this much beyond the experiment's longest injection."""
+SIM_EXTRA_FRACTION = 0.2
+"""`--simulate` injects up to 1.2 times the experiment's longest injection (at least
+5 cm beyond it), so that a simulation locking up a little later is seen to."""
 TRACK_EVERY_COLUMN = 4
 """The tracked centreline is drawn through every 4th column."""
 
@@ -177,31 +194,192 @@ def _tracked_strips(rows_px: np.ndarray, every: int = TRACK_EVERY_COLUMN) -> lis
     return out
 
 
-def _tracked_world(rows_px: np.ndarray, camera: Any, every: int) -> list[np.ndarray]:
-    """Per frame, the side view's tracked centreline as 3-D points (x, 0, z)."""
+MN = 1e3
+"""Forces are plotted in mN, as the table gives them."""
+SIM_LINE_RGBA = (*SIMULATION_RGBA[:3], 190)
+"""The simulation's curve a little transparent, so that the experiment's shows through."""
+TRACK_RGBA = (90, 200, 255, 255)
+"""The tracked centreline over the (grey) frames: the experiment's blue, lightened."""
+
+
+def _side_view_track(rows_px: np.ndarray, camera: Any, every: int, y_m: float) -> list[np.ndarray]:
+    """Per frame, the side view's tracked centreline as 3-D points (x, y_m, z): what a
+    single side camera measures, drawn on a plane at y = y_m (behind the pipe)."""
     u = np.arange(rows_px.shape[1], dtype=np.float64)[::every]
     x = camera.column_to_x(u)
     out = []
     for row in rows_px[:, ::every]:
         ok = np.isfinite(row) & (x > 0)
         z = camera.row_to_height(row[ok], u[ok])
-        out.append(np.stack([x[ok], np.zeros(ok.sum()), z], axis=1))
+        out.append(np.stack([x[ok], np.full(ok.sum(), y_m), z], axis=1))
     return out
 
 
-def review_blueprint() -> Any:
+def _through_camera(camera: Any, centrelines: Sequence[np.ndarray]) -> list[list[np.ndarray]]:
+    """Per snapshot, the injected part of a (3, k) centreline in the camera's field,
+    projected with the shared camera model (`sim.camera.CameraModel.world_to_pixel`)
+    as (u, v) pixel polylines."""
+    x0 = max(camera.field_start_m, 0.0)
+    x1 = camera.field_start_m + camera.field_length_m
+    out: list[list[np.ndarray]] = []
+    for c in centrelines:
+        c = np.asarray(c, dtype=np.float64)
+        keep = (c[0] >= x0) & (c[0] <= x1)
+        if keep.sum() < 2:
+            out.append([])
+            continue
+        uv = camera.world_to_pixel(c[:, keep])
+        out.append([np.ascontiguousarray(uv.T)])
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# What the review shows: the table's values as markers, and the layout
+# ---------------------------------------------------------------------------------------
+
+SOURCE_NAMES = {
+    "video": "video",
+    "force": "force",
+    "shapes": "rod shapes",
+    "events": "recorded event",
+    "theory": "theory",
+}
+MARKER_SHAPES = {
+    ("video", "l_h"): "up",
+    ("shapes", "l_h"): "diamond",
+    ("events", "l_h"): "circle",
+    ("force", "l_l"): "down",
+    ("shapes", "l_l"): "square",
+    ("events", "l_l"): "cross",
+}
+"""Within the experiment (one colour) each estimate has its own shape; the
+simulation and the theory use "up" for l_h and "down" for l_l, in their colours."""
+THEORY_EQUATION = {"l_h": "Eq. 7", "l_l": "Eq. 9"}
+
+
+@dataclass(frozen=True)
+class Marker:
+    """One value of the summary table (l_h or l_l of one source), where it sits on P(l)."""
+
+    source: str
+    key: str
+    l_m: float
+    P_n: float
+    name: str
+    """Who found it: "experiment, video", "simulation", "theory (Eq. 7)", ..."""
+    color: tuple[int, ...]
+    shape: str
+
+    @property
+    def label(self) -> str:
+        """The legend's entry: symbol, source and value."""
+        return f"{self.key} {self.name}: {self.l_m:.4f} m"
+
+    @property
+    def entity(self) -> str:
+        return f"/plots/P/events/{self.source.replace(' ', '_')}_{self.key}"
+
+
+def _curve_at(curve: fe.ForceCurve, l_m: float) -> float:
+    return float(np.interp(l_m, curve.l_m, curve.P_n)) if len(curve) else math.nan
+
+
+def review_markers(a: pl.RunAnalysis, series: SimSeries | None, p_top_n: float) -> list[Marker]:
+    """A marker per l_h / l_l of the summary table (the same columns, so the plot,
+    the log and the table agree), on its source's curve; the theory's on Eq. 8's."""
+    extra = {series.label: series.column()} if series is not None else {}
+    th = a.theory
+    out: list[Marker] = []
+    for source, column in a.columns(extra).items():
+        for key in ("l_h", "l_l"):
+            value = column.get(key)
+            if value is None or not math.isfinite(value):
+                continue
+            if series is not None and source == series.label:
+                p = _curve_at(series.curve(), value)
+                color, shape, name = SIMULATION_RGBA, "up" if key == "l_h" else "down", source
+            elif source == "theory":
+                p = theory.force_after_helix(min(value, 0.999 * th["l_l"]), th["EI"], th["w"],
+                                             th["dr"], th["mu"])  # fmt: skip
+                color, shape = THEORY_RGBA, "up" if key == "l_h" else "down"
+                name = f"theory ({THEORY_EQUATION[key]})"
+            else:
+                p = _curve_at(a.curve, value)
+                color, shape = EXPERIMENT_RGBA, MARKER_SHAPES.get((source, key), "plus")
+                name = f"experiment, {SOURCE_NAMES.get(source, source)}"
+            p = min(p, 0.97 * p_top_n) if math.isfinite(p) else 0.97 * p_top_n
+            out.append(Marker(source, key, float(value), float(p), name, color, shape))
+    return out
+
+
+def plot_top_n(a: pl.RunAnalysis, series: SimSeries | None) -> float:
+    """The P axis's top: room for the comparison up to lock-up (twice the largest
+    P_h, the force at each lock-up), not the simulation's spikes after it."""
+    th = a.theory
+    cands = [2.0 * p for p in (a.P_h_n, th["P_h"]) if p is not None and math.isfinite(p)]
+    if a.l_l_force_m is not None:
+        cands.append(1.15 * _curve_at(a.curve, a.l_l_force_m))
+    if series is not None:
+        if series.P_h_n is not None:
+            cands.append(2.0 * series.P_h_n)
+        l_l = series.column()["l_l"]
+        if l_l is not None:
+            cands.append(1.15 * _curve_at(series.curve(), l_l))
+    cands = [c for c in cands if math.isfinite(c) and c > 0]
+    return max(cands) if cands else 0.1
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What the blueprint needs to open on the data: the P axis, the 3-D framing,
+    the playback rate, and whether there is a camera."""
+
+    p_top_n: float
+    reach_m: float
+    inner_diameter_m: float
+    speed_m_s: float
+    camera: bool = True
+
+
+def review_blueprint(layout: Layout | None = None) -> Any:
     """Camera over the 3-D rod on the left; P(l) over summary/events on the right."""
     import rerun.blueprint as rrb
 
+    lay = layout or Layout(0.1, 0.6, 0.012, 0.1)
+    top_mn = lay.p_top_n * MN
+    p_axis = rrb.ScalarAxis(range=(-0.04 * top_mn, top_mn))
+    legend = rrb.PlotLegend(corner="LeftTop")
+    left: list[Any] = [
+        rrb.Spatial3DView(
+            name="rod in the pipe, near the injector (3-D, true scale)",
+            origin="/world",
+            eye_controls=pipe_eye(lay.reach_m, lay.inner_diameter_m),
+        )
+    ]
+    if lay.camera:
+        left.insert(0, rrb.Spatial2DView(
+            name="camera: frame, tracked centreline (blue), simulated rod (red)", origin="/camera"
+        ))  # fmt: skip
     return rrb.Blueprint(
         rrb.Horizontal(
+            rrb.Vertical(*left, row_shares=[1, 2][-len(left) :]),
             rrb.Vertical(
-                rrb.Spatial2DView(name="camera + tracked centreline", origin="/camera"),
-                rrb.Spatial3DView(name="rod in the pipe", origin="/world"),
-                row_shares=[1, 2],
-            ),
-            rrb.Vertical(
-                rrb.TimeSeriesView(name="P against injected length", origin="/plots/force"),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(
+                        name="P (mN, 1 mm means) against injected length (mm)",
+                        origin="/plots/P",
+                        axis_x=whole_run_axis(),
+                        axis_y=p_axis,
+                        plot_legend=legend,
+                    ),
+                    rrb.TimeSeriesView(
+                        name="P (mN, 1 kHz samples) against injected length (mm)",
+                        origin="/plots/P_1khz",
+                        axis_x=whole_run_axis(),
+                        axis_y=p_axis,
+                        plot_legend=legend,
+                    ),
+                ),
                 rrb.Tabs(
                     rrb.TextDocumentView(name="summary", origin="/summary"),
                     rrb.TextLogView(name="events", origin="/events"),
@@ -210,24 +388,14 @@ def review_blueprint() -> Any:
             ),
             column_shares=[1, 1],
         ),
-        rrb.TimePanel(timeline=LENGTH),
-        collapse_panels=False,
+        rrb.TimePanel(
+            timeline=LENGTH,
+            fps=max(lay.speed_m_s * 1e3, 1.0),
+            play_state="following",
+            state="collapsed",
+        ),  # fmt: skip
+        *quiet_panels(),
     )
-
-
-def _marker(
-    log: Rerun,
-    name: str,
-    l_m: float | None,
-    curve: fe.ForceCurve,
-    time_of: Callable[[Any], np.ndarray],
-    color: tuple[int, ...],
-) -> None:
-    if l_m is None or len(curve) == 0:
-        return
-    p = float(np.interp(l_m, curve.l_m, curve.P_n))
-    log.scalars(f"/plots/force/markers/{name}", time_of([l_m]), [l_m], [p], name=name,
-                color=color, points=True)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -237,6 +405,8 @@ class Review:
     path: Path
     analysis: pl.RunAnalysis
     simulation: SimSeries | None
+    blueprint: Any = field(default=None, repr=False, compare=False)
+    """The rerun blueprint the .rrd opens with."""
 
     def columns(self) -> dict[str, dict[str, float | None]]:
         extra = {self.simulation.label: self.simulation.column()} if self.simulation else {}
@@ -288,129 +458,228 @@ def build_review(
     src = Path(recording)
     out = Path(rrd_path) if rrd_path is not None else src.with_name(src.stem + "-review.rrd")
     a = pl.analyse(src, case=case, run=run, keep_profiles=True)
-    span = a.run
-    t0 = span.inject_ns
-    series: SimSeries | None = None
-    if simulate:
-        series = run_simulation(a.case, a.injected_length_max_m + SIM_EXTRA_M, progress=progress)
-    elif isinstance(sim, str | os.PathLike):
-        series = SimSeries.from_recording(sim)
-    elif sim is not None:
-        series = SimSeries.from_result(sim)
-
-    log = Rerun(out, "lockup-review", review_blueprint())
+    series = _simulation_for(a, sim, simulate, progress)
+    p_top = plot_top_n(a, series)
+    layout = Layout(p_top, _reach_m(a, series), a.case.pipe.inner_diameter_m,
+                    a.case.injection.speed_m_s, camera=a.video.status != pl.VIDEO_NO_FRAMES)  # fmt: skip
+    blueprint = review_blueprint(layout)
+    log = Rerun(out, "lockup-review", blueprint)
     with RecordingReader(src) as reader:
-        length = pl.InjectedLength.of(reader)
+        at = _clock(a, pl.InjectedLength.of(reader))
+        _log_camera(log, reader, a, series, at)
+        _log_experiment_rod(log, reader, a, at)
+        exp_time = _log_experiment_force(log, reader, a, at)
+        events = reader.events(a.run.start_ns, a.run.end_ns + 1)
+    _log_theory(log, a, exp_time)
+    sim_time = _log_simulation(log, a, series) if series is not None else None
+    markers = review_markers(a, series, p_top)
+    _log_markers(log, markers, exp_time, sim_time, series)
+    _log_events(log, a, events, at, markers, exp_time, series, sim_time)
+    log.markdown(
+        "/summary", _summary_markdown(a, {series.label: series.column()} if series else {})
+    )
+    path = log.close()
+    if spawn:
+        open_viewer(path)
+    return Review(path, a, series, blueprint)
 
-        def at(t_ns: Any) -> tuple[np.ndarray, np.ndarray]:
-            t = np.asarray(t_ns, dtype=np.int64)
-            return (t - t0) * 1e-9, length(t)
 
-        # The camera, and the tracked centreline over it.
-        batch_t: list[int] = []
-        batch: list[bytes] = []
-        for frame in reader.frames(span.start_ns, span.end_ns + 1, decode=False):
-            batch_t.append(frame.t_ns)
-            batch.append(frame.jpeg)
-            if len(batch) >= 256:
-                log.images("/camera/image", *at(batch_t), batch)
-                batch_t, batch = [], []
-        log.images("/camera/image", *at(batch_t), batch)
-        vid = a.video
-        if vid.tracked_rows_px.size:
-            ts, ls = at(vid.tracked_t_ns)
-            log.strips2d("/camera/tracked", ts, ls, _tracked_strips(vid.tracked_rows_px),
-                         color=(0, 255, 0, 255))  # fmt: skip
+# ---------------------------------------------------------------------------------------
+# The steps of build_review
+# ---------------------------------------------------------------------------------------
 
-        # The experiment's rod in 3-D: its recorded shapes, else the side view's track.
-        radius = a.case.rod.radius_m
-        log.pipe("/world/pipe", a.case.pipe.length_m, a.case.pipe.inner_diameter_m)
-        snaps = list(reader.rods(span.inject_ns, span.end_ns + 1))
-        if snaps:
-            ts, _ = at([s.t_ns for s in snaps])
-            ls = np.array([s.injected_length_m for s in snaps])
-            log.strips3d("/world/rod/exp", ts, ls, [rod_points(s.centreline_m) for s in snaps],
-                         color=EXPERIMENT_RGBA, radius_m=radius)  # fmt: skip
-            touching = [np.ascontiguousarray(s.centreline_m[:, s.contact].T) for s in snaps]
-            log.points3d("/world/rod/exp/contact", ts, ls, touching, color=CONTACT_RGBA,
-                         radius_m=0.6 * radius)  # fmt: skip
-        elif vid.tracked_rows_px.size and vid.camera is not None:
-            ts, ls = at(vid.tracked_t_ns)
-            pts = _tracked_world(vid.tracked_rows_px, vid.camera, TRACK_EVERY_COLUMN)
-            log.strips3d("/world/rod/exp", ts, ls, pts, color=EXPERIMENT_RGBA, radius_m=radius)
+At = Callable[[Any], tuple[np.ndarray, np.ndarray]]
+"""Recording time (ns) -> (s since injection, injected length m; NaN outside it)."""
 
-        # The force: 1 kHz, tared, and its 1 mm means.
-        force = reader.force(span.inject_ns, span.end_ns + 1)
-        ts, ls = at(force.t_ns)
-        log.scalars("/plots/force/experiment", ts, ls, force.force_n - a.offset_n,
-                    name="experiment P (1 kHz)", color=EXPERIMENT_RGBA)  # fmt: skip
-        exp_time = _time_of_length(ls, ts)
-        log.scalars("/plots/force/experiment_mean", exp_time(a.curve.l_m), a.curve.l_m,
-                    a.curve.P_n, name="experiment P (1 mm mean)",
-                    color=EXPERIMENT_RGBA)  # fmt: skip
-        events = reader.events(span.start_ns, span.end_ns + 1)
-        ev_t, ev_l = at([e.t_ns for e in events])
 
-    # The theory against injected length (Eqs. 6, 8), up to just before Eq. 9's lock-up.
+def _simulation_for(
+    a: pl.RunAnalysis, sim: str | os.PathLike[str] | Any | None, simulate: bool, progress: bool
+) -> SimSeries | None:
+    """The simulation to compare: run on the recording's case, read from a simulated
+    recording, or taken from a `SimResult`."""
+    if simulate:
+        l_max = a.injected_length_max_m
+        reach = max(l_max + SIM_EXTRA_M, (1 + SIM_EXTRA_FRACTION) * l_max)
+        return run_simulation(a.case, reach, progress=progress)
+    if isinstance(sim, str | os.PathLike):
+        return SimSeries.from_recording(sim)
+    if sim is not None:
+        return SimSeries.from_result(sim)
+    return None
+
+
+def _reach_m(a: pl.RunAnalysis, series: SimSeries | None) -> float:
+    """How much of the pipe the 3-D view frames: the injected length at the helix
+    (l_h of the experiment or the simulation), within the recording."""
+    l_h = a.l_h_m or (series.l_h_m if series is not None else None) or a.theory["l_h"]
+    return float(min(l_h, a.injected_length_max_m, a.case.pipe.length_m))
+
+
+def _clock(a: pl.RunAnalysis, length: pl.InjectedLength) -> At:
+    """Times of the run on the two timelines; before injection (the tare) on "time" only."""
+    t0, t1 = a.run.inject_ns, a.run.end_ns
+
+    def at(t_ns: Any) -> tuple[np.ndarray, np.ndarray]:
+        t = np.asarray(t_ns, dtype=np.int64)
+        injecting = (t >= t0) & (t <= t1)
+        return (t - t0) * 1e-9, np.where(injecting, length(t), np.nan)
+
+    return at
+
+
+def _log_camera(
+    log: Rerun, reader: RecordingReader, a: pl.RunAnalysis, series: SimSeries | None, at: At
+) -> None:
+    """The frames as recorded, the tracked centreline over them, and the simulated rod
+    through the same camera model."""
+    span = a.run
+    batch_t: list[int] = []
+    batch: list[bytes] = []
+    for frame in reader.frames(span.start_ns, span.end_ns + 1, decode=False):
+        batch_t.append(frame.t_ns)
+        batch.append(frame.jpeg)
+        if len(batch) >= 256:
+            log.images("/camera/image", *at(batch_t), batch)
+            batch_t, batch = [], []
+    log.images("/camera/image", *at(batch_t), batch)
+    vid = a.video
+    if vid.tracked_rows_px.size:
+        ts, ls = at(vid.tracked_t_ns)
+        log.strips2d("/camera/tracked", ts, ls, _tracked_strips(vid.tracked_rows_px),
+                     color=TRACK_RGBA, radius_px=2.0)  # fmt: skip
+    if series is not None and vid.camera is not None and series.centrelines:
+        # Over the frames only: where the cursor is past the last frame, the frame and
+        # the simulated rod over it stay at the same injected length.
+        last = int(np.searchsorted(series.snap_length_m, a.injected_length_max_m, side="right"))
+        log.strips2d("/camera/simulation", series.snap_t_s[:last], series.snap_length_m[:last],
+                     _through_camera(vid.camera, series.centrelines[:last]),
+                     color=SIMULATION_RGBA, radius_px=0.8, draw_order=60.0)  # fmt: skip
+
+
+def _log_experiment_rod(log: Rerun, reader: RecordingReader, a: pl.RunAnalysis, at: At) -> None:
+    """The pipe; the experiment's rod: its recorded shapes, else the side view's track
+    on a plane behind the pipe (one camera measures x and z only)."""
+    span, vid = a.run, a.video
+    radius = a.case.rod.radius_m
+    log.pipe("/world/pipe", a.case.pipe.length_m, a.case.pipe.inner_diameter_m)
+    snaps = list(reader.rods(span.inject_ns, span.end_ns + 1))
+    if snaps:
+        ts, _ = at([s.t_ns for s in snaps])
+        ls = np.array([s.injected_length_m for s in snaps])
+        log.strips3d("/world/rod/experiment", ts, ls, [rod_points(s.centreline_m) for s in snaps],
+                     color=EXPERIMENT_RGBA, radius_m=radius)  # fmt: skip
+        log.points3d("/world/rod/experiment/contact", ts, ls,
+                     [injected_contacts(s.centreline_m, s.contact) for s in snaps],
+                     color=CONTACT_RGBA, radius_m=0.6 * radius)  # fmt: skip
+    elif vid.tracked_rows_px.size and vid.camera is not None and vid.camera.view == "side":
+        ts, ls = at(vid.tracked_t_ns)
+        behind = vid.camera.outer_radius_m + 2 * radius
+        pts = _side_view_track(vid.tracked_rows_px, vid.camera, TRACK_EVERY_COLUMN, behind)
+        log.strips3d("/world/side_view_track", ts, ls, pts, color=EXPERIMENT_RGBA,
+                     radius_m=0.5 * radius)  # fmt: skip
+
+
+def _log_experiment_force(
+    log: Rerun, reader: RecordingReader, a: pl.RunAnalysis, at: At
+) -> Callable[[Any], np.ndarray]:
+    """The tared force: its 1 mm means on P(l) and the 1 kHz samples; returns the
+    experiment's length -> time."""
+    span = a.run
+    force = reader.force(span.inject_ns, span.end_ns + 1)
+    ts, ls = at(force.t_ns)
+    log.scalars("/plots/P_1khz/experiment", ts, ls, (force.force_n - a.offset_n) * MN,
+                name="experiment (1 kHz)", color=EXPERIMENT_RGBA, size=1.0)  # fmt: skip
+    ok = np.isfinite(ls)
+    exp_time = _time_of_length(ls[ok], ts[ok])
+    log.scalars("/plots/P/experiment", exp_time(a.curve.l_m), a.curve.l_m, a.curve.P_n * MN,
+                name="experiment (1 mm means)", color=EXPERIMENT_RGBA, size=2.5)  # fmt: skip
+    return exp_time
+
+
+def _log_theory(log: Rerun, a: pl.RunAnalysis, exp_time: Callable[[Any], np.ndarray]) -> None:
+    """P against injected length from Eqs. 6 and 8, up to just before Eq. 9's lock-up."""
     th = a.theory
-    l_top = min(a.injected_length_max_m, 0.999 * th["l_l"])
+    l_top = min(a.injected_length_max_m + SIM_EXTRA_M, 0.999 * th["l_l"])
     l_grid = np.arange(0.0, l_top, pl.BIN_M)
     p_grid = [theory.force_after_helix(x, th["EI"], th["w"], th["dr"], th["mu"]) for x in l_grid]
-    log.scalars("/plots/force/theory", exp_time(l_grid), l_grid, p_grid,
-                name="theory (Eqs. 6, 8)", color=THEORY_RGBA)  # fmt: skip
+    log.scalars("/plots/P/theory", exp_time(l_grid), l_grid, np.asarray(p_grid) * MN,
+                name="theory (Eqs. 6, 8)", color=THEORY_RGBA, size=1.5)  # fmt: skip
 
-    # The simulation.
-    extra: dict[str, dict[str, float | None]] = {}
-    if series is not None:
-        log.scalars("/plots/force/simulation", series.t_s, series.length_m, series.force_n,
-                    name="simulation P (1 kHz)", color=SIMULATION_RGBA)  # fmt: skip
-        sim_curve = series.curve()
-        sim_time = _time_of_length(series.length_m, series.t_s)
-        log.scalars("/plots/force/simulation_mean", sim_time(sim_curve.l_m), sim_curve.l_m,
-                    sim_curve.P_n, name="simulation P (1 mm mean)",
-                    color=SIMULATION_RGBA)  # fmt: skip
-        strips = [rod_points(c) for c in series.centrelines]
-        log.strips3d("/world/rod/sim", series.snap_t_s, series.snap_length_m, strips,
-                     color=SIMULATION_RGBA, radius_m=radius)  # fmt: skip
-        touching = [np.ascontiguousarray(c[:, k].T) for c, k in zip(series.centrelines,
-                                                                   series.contacts)]  # fmt: skip
-        log.points3d("/world/rod/sim/contact", series.snap_t_s, series.snap_length_m, touching,
-                     color=CONTACT_RGBA, radius_m=0.6 * radius)  # fmt: skip
-        _marker(log, "l_h_simulation", series.l_h_m, sim_curve, sim_time, SIMULATION_RGBA)
-        l_l_sim = series.column()["l_l"]
-        _marker(log, "l_l_simulation", l_l_sim, sim_curve, sim_time, SIMULATION_RGBA)
-        extra[series.label] = series.column()
 
-    # Events: the recording's, then what the analysis found; markers on the plot.
-    texts = [f"{e.kind}: {e.text}" if e.text else e.kind for e in events]
-    levels = ["WARN" if e.kind in ("lockup", "safety_stop") else "INFO" for e in events]
+def _log_simulation(
+    log: Rerun, a: pl.RunAnalysis, series: SimSeries
+) -> Callable[[Any], np.ndarray]:
+    """The simulation's force (1 mm means, 1 kHz) and its rod in the pipe; returns
+    the simulation's length -> time."""
+    radius = a.case.rod.radius_m
+    log.scalars("/plots/P_1khz/simulation", series.t_s, series.length_m, series.force_n * MN,
+                name="simulation (1 kHz)", color=SIM_LINE_RGBA, size=1.0)  # fmt: skip
+    sim_curve = series.curve()
+    sim_time = _time_of_length(series.length_m, series.t_s)
+    log.scalars("/plots/P/simulation", sim_time(sim_curve.l_m), sim_curve.l_m, sim_curve.P_n * MN,
+                name="simulation (1 mm means)", color=SIM_LINE_RGBA, size=1.5)  # fmt: skip
+    log.strips3d("/world/rod/simulation", series.snap_t_s, series.snap_length_m,
+                 [rod_points(c) for c in series.centrelines], color=SIMULATION_RGBA,
+                 radius_m=radius)  # fmt: skip
+    log.points3d("/world/rod/simulation/contact", series.snap_t_s, series.snap_length_m,
+                 [injected_contacts(c, k) for c, k in zip(series.centrelines, series.contacts)],
+                 color=CONTACT_RGBA, radius_m=0.6 * radius)  # fmt: skip
+    return sim_time
+
+
+def _log_markers(
+    log: Rerun,
+    markers: Sequence[Marker],
+    exp_time: Callable[[Any], np.ndarray],
+    sim_time: Callable[[Any], np.ndarray] | None,
+    series: SimSeries | None,
+) -> None:
+    """Each table value as a point on P(l), named with its value."""
+    for m in markers:
+        is_sim = series is not None and m.source == series.label and sim_time is not None
+        time_of = sim_time if is_sim and sim_time is not None else exp_time
+        log.scalars(m.entity, time_of([m.l_m]), [m.l_m], [m.P_n * MN], name=m.label,
+                    color=m.color, points=True, marker=m.shape, size=9.0)  # fmt: skip
+
+
+def _log_events(
+    log: Rerun,
+    a: pl.RunAnalysis,
+    events: Sequence[Any],
+    at: At,
+    markers: Sequence[Marker],
+    exp_time: Callable[[Any], np.ndarray],
+    series: SimSeries | None,
+    sim_time: Callable[[Any], np.ndarray] | None,
+) -> None:
+    """One log: the recording's events at their times (values with their units), the
+    table's values at their lengths, and the simulation's events at its own times."""
+    ev_t, ev_l = at([e.t_ns for e in events])
     t_list, l_list = list(ev_t), list(ev_l)
-    found = (
-        ("l_h_video", a.video.l_m, "helical initiation (video)"),
-        ("l_h_shapes", a.shapes.l_h_m, "helical initiation (rod shapes)"),
-        ("l_l_force", a.l_l_force_m, "lock-up (force runaway)"),
-        ("l_l_tip", a.shapes.l_l_tip_m, "lock-up (tip stopped)"),
-        ("l_h_theory", th["l_h"], "helical initiation (Eq. 7)"),
-    )
-    for name, value, what in found:
-        if value is None:
+    texts = [f"recorded: {event_text(e.kind, e.text, e.value)}" for e in events]
+    levels = [event_level(e.kind) for e in events]
+    for m in markers:
+        is_sim = series is not None and m.source == series.label
+        time_of = sim_time if is_sim and sim_time is not None else exp_time
+        what = "helical initiation" if m.key == "l_h" else "lock-up"
+        t_list.append(float(time_of([m.l_m])[0]))
+        l_list.append(m.l_m)
+        texts.append(f"{m.name}: {what}, {m.key} = {m.l_m:.4f} m")
+        levels.append("DEBUG" if m.source == "theory" else "INFO")
+    p_h = [(a.P_h_n, a.l_h_m, "experiment, force", exp_time)]
+    if series is not None:
+        p_h.append((series.P_h_n, series.l_h_m, series.label, sim_time or exp_time))
+    for value, l_h, who, time_of in p_h:
+        if value is None or l_h is None:
             continue
-        _marker(log, name, value, a.curve, exp_time, THEORY_RGBA if "theory" in name
-                else EXPERIMENT_RGBA)  # fmt: skip
-        t_list.append(float(exp_time([value])[0]))
-        l_list.append(value)
-        texts.append(f"detected: {what} at l = {value:.4f} m")
-        levels.append("DEBUG" if "theory" in name else "INFO")
+        t_list.append(float(time_of([l_h])[0]))
+        l_list.append(l_h)
+        texts.append(f"{who}: P_h = {value * MN:.2f} mN over |l - l_h| < 2 cm")
+        levels.append("INFO")
     if texts:
         order = np.argsort(np.asarray(t_list), kind="stable")
         log.text_log("/events", np.asarray(t_list)[order], np.asarray(l_list)[order],
                      [texts[i] for i in order], [levels[i] for i in order])  # fmt: skip
-
-    log.markdown("/summary", _summary_markdown(a, extra))
-    path = log.close()
-    if spawn:
-        open_viewer(path)
-    return Review(path, a, series)
 
 
 def _summary_markdown(a: pl.RunAnalysis, extra: dict[str, dict[str, float | None]]) -> str:
@@ -422,8 +691,8 @@ def _summary_markdown(a: pl.RunAnalysis, extra: dict[str, dict[str, float | None
         lo, hi = (f * (a.l_h_m or a.theory["l_h"]) for f in pl.MU_FIT_RANGE)
         lines.append(f"- mu from P = mu w l (Eq. 6) fitted over l in [{lo:.3f}, {hi:.3f}] m")
     lines.append(
-        "- theory: Eq. 7 (l_h), Eq. 3 (P_h, Chen), Eq. 9 (l_l), with the case's mu; "
-        "select the injected_um timeline to read the plot as P(l)"
+        "- theory: Eq. 7 (l_h), Eq. 3 (P_h, Chen), Eq. 9 (l_l), with the case's mu; the plot "
+        "is P (mN) against the injected_mm timeline; every value here is a marker on it"
     )
     lines += [f"- note: {n}" for n in a.notes]
     for key in ("l_h", "l_l"):

@@ -39,6 +39,39 @@ def rrd_contents(path: Path) -> tuple[dict[str, int], dict[str, set[str]], list[
     return dict(rows), dict(timelines), list(views.values())
 
 
+def blueprint_of(path: Path) -> tuple[dict[str, dict[str, object]], dict[str, object]]:
+    """The blueprint of an .rrd: per view (by name) its class, origin and properties
+    ("TimeAxis:view_range", "ScalarAxis:range", "EyeControls3D:position", ...), and
+    the panels' properties ("TimePanelBlueprint:timeline", ...)."""
+    reader = RrdReader(path)
+    by_id: dict[str, dict[str, object]] = defaultdict(dict)
+    panels: dict[str, object] = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        batch = chunk.to_record_batch()
+        parts = chunk.entity_path.strip("/").split("/")
+        for name in batch.schema.names:
+            if ":" not in name:
+                continue
+            value = batch.column(name).to_pylist()[0]
+            value = value[0] if isinstance(value, list) and len(value) == 1 else value
+            if parts[0] == "view":
+                by_id[parts[1]][name] = value
+            elif parts[0].endswith("_panel"):
+                panels[name] = value
+    views = {str(v["ViewBlueprint:display_name"]): v for v in by_id.values()}
+    return views, panels
+
+
+def column_rows(path: Path, entity: str, column: str) -> list[object]:
+    """Every row of one component column of an entity (static rows without it skipped)."""
+    out: list[object] = []
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == entity and column in batch.schema.names:
+            out += batch.column(column).to_pylist()
+    return out
+
+
 def temporal_rows(rows: dict[str, int], timelines: dict[str, set[str]], entity: str) -> int:
     """Rows of an entity (static style rows included), checking it is on both timelines."""
     assert {rp.TIME, rp.LENGTH} <= timelines[entity], (entity, timelines[entity])
@@ -67,8 +100,8 @@ def test_every_channel_is_replayed_on_both_timelines(recording, tmp_path):
     # Scalars carry one static style row besides the samples.
     assert temporal_rows(rows, timelines, "/loadcell/force_n") == n_force + 1
     assert temporal_rows(rows, timelines, "/loadcell/counts") == n_force + 1
-    for key in ("commanded_speed_m_s", "slave_position_m", "master_position_m",
-                "injected_length_m"):  # fmt: skip
+    for key in ("speed/commanded_speed_m_s", "position/slave_position_m",
+                "position/master_position_m", "position/injected_length_m"):  # fmt: skip
         assert temporal_rows(rows, timelines, f"/injector/{key}") == n_inj + 1
     changes = 1 + int(np.sum(states[1:] != states[:-1]))
     assert temporal_rows(rows, timelines, "/injector/state") == changes
@@ -79,6 +112,19 @@ def test_every_channel_is_replayed_on_both_timelines(recording, tmp_path):
     assert {f"/metadata/{m}" for m in meta} <= set(rows)
     classes = {v["class"] for v in views}
     assert classes == {"2D", "3D", "TimeSeries", "TextLog", "TextDocument"}
+    # Newtons and counts on plots of their own; every plot shows the whole recording.
+    bp, panels = blueprint_of(out)
+    plots = {v["ViewBlueprint:space_origin"]: v for v in bp.values()
+             if v["ViewBlueprint:class_identifier"] == "TimeSeries"}  # fmt: skip
+    assert set(plots) == {"/loadcell/force_n", "/loadcell/counts", "/injector/position",
+                          "/injector/speed"}  # fmt: skip
+    for view in plots.values():
+        assert view["TimeAxis:view_range"] == {"start": None, "end": None}  # infinite
+    assert panels["TimePanelBlueprint:timeline"] == rp.TIME
+    # Wall contact only where the rod is injected (x > 0).
+    xs = [p[0] for row in column_rows(out, "/world/rod/contact", "Points3D:positions")
+          if row for p in row]  # fmt: skip
+    assert xs and min(xs) > 0
 
 
 def test_replay_cli_prints_how_to_open(recording, tmp_path, capsys, monkeypatch):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 from test_pipeline import L_H_TRUE, make_recording
-from test_replay import rrd_contents, temporal_rows
+from test_replay import blueprint_of, column_rows, rrd_contents, temporal_rows
 
 from analysis import pipeline
 from analysis import review as rv
@@ -47,37 +47,57 @@ def test_review_against_a_simulated_recording(recordings, tmp_path):
         n_events = len(r.events(span.start_ns, span.end_ns + 1))
     with RecordingReader(sim) as r:
         n_sim_shapes = r.message_count("rod")
-    # The frames as recorded, the tracked centreline over each tracked frame.
+    # The frames as recorded, the tracked centreline and the simulated rod over them.
     assert temporal_rows(rows, timelines, "/camera/image") == n_frames
     assert temporal_rows(rows, timelines, "/camera/tracked") == a.video.frames_tracked + 1
+    assert rows["/camera/simulation"] > 1
     # 1 kHz force, the 1 mm means, the theory; each with one static style row.
-    assert temporal_rows(rows, timelines, "/plots/force/experiment") == n_force + 1
-    assert temporal_rows(rows, timelines, "/plots/force/experiment_mean") == len(a.curve) + 1
-    assert temporal_rows(rows, timelines, "/plots/force/theory") > 500
-    assert temporal_rows(rows, timelines, "/plots/force/simulation") > 500
-    assert temporal_rows(rows, timelines, "/plots/force/simulation_mean") > 500
-    for marker in ("l_h_video", "l_h_shapes", "l_h_theory", "l_h_simulation"):
-        assert temporal_rows(rows, timelines, f"/plots/force/markers/{marker}") == 2
+    assert temporal_rows(rows, timelines, "/plots/P_1khz/experiment") == n_force + 1
+    assert temporal_rows(rows, timelines, "/plots/P/experiment") == len(a.curve) + 1
+    assert temporal_rows(rows, timelines, "/plots/P/theory") > 500
+    assert temporal_rows(rows, timelines, "/plots/P_1khz/simulation") > 500
+    assert temporal_rows(rows, timelines, "/plots/P/simulation") > 500
+    # A marker per value of the table, named with it.
+    markers = {e.rsplit("/", 1)[1] for e in rows if e.startswith("/plots/P/events/")}
+    expected = {f"{src}_{key}" for src, col in review.columns().items()
+                for key in ("l_h", "l_l") if col.get(key) is not None}  # fmt: skip
+    assert markers == expected and "video_l_h" in markers and "simulation_l_h" in markers
+    for marker in markers:
+        assert temporal_rows(rows, timelines, f"/plots/P/events/{marker}") == 2
     # The rods in 3-D inside the pipe.
-    assert temporal_rows(rows, timelines, "/world/rod/exp") == n_shapes + 1
-    assert temporal_rows(rows, timelines, "/world/rod/sim") == n_sim_shapes + 1
+    assert temporal_rows(rows, timelines, "/world/rod/experiment") == n_shapes + 1
+    assert temporal_rows(rows, timelines, "/world/rod/simulation") == n_sim_shapes + 1
     assert rows["/world/pipe"] == 1
-    # The recording's events plus what was detected; the summary table.
-    assert temporal_rows(rows, timelines, "/events") >= n_events + 3
+    # The recording's events, every table value, P_h; the summary table.
+    assert temporal_rows(rows, timelines, "/events") >= n_events + len(markers) + 2
+    log = [str(t) for t in column_rows(review.path, "/events", "TextLog:text")]
+    for m in rv.review_markers(a, review.simulation, 1.0):
+        assert any(f"{m.key} = {m.l_m:.4f} m" in t and m.name in t for t in log), m
     assert rows["/summary"] == 1
     summary = _text(review.path, "/summary")
     assert "| simulation |" in summary or "simulation |" in summary
     assert f"{L_H_TRUE:.4f}" in summary  # the simulated recording's own l_h
-    # The layout.
-    by_origin = {v["origin"]: v["class"] for v in views}
+    # The layout: the whole run on P(l), in mN, up to the comparison's scale.
+    views, panels = blueprint_of(review.path)
+    by_origin = {v["ViewBlueprint:space_origin"]: v["ViewBlueprint:class_identifier"]
+                 for v in views.values()}  # fmt: skip
     assert by_origin == {
         "/camera": "2D",
         "/world": "3D",
-        "/plots/force": "TimeSeries",
+        "/plots/P": "TimeSeries",
+        "/plots/P_1khz": "TimeSeries",
         "/summary": "TextDocument",
         "/events": "TextLog",
     }
-    # Both timelines mean the same instants: injected_um follows the injector.
+    for v in views.values():
+        if v["ViewBlueprint:class_identifier"] == "TimeSeries":
+            assert v["TimeAxis:view_range"] == {"start": None, "end": None}  # infinite
+            lo, hi = v["ScalarAxis:range"]
+            assert lo < 0 < 1.5 * a.P_h_n * 1e3 < hi < 20 * a.P_h_n * 1e3
+        if v["ViewBlueprint:class_identifier"] == "3D":
+            assert v["EyeControls3D:position"][0] < 0 < v["EyeControls3D:look_target"][0]
+    assert panels["TimePanelBlueprint:timeline"] == "injected_mm"
+    assert panels["TimePanelBlueprint:fps"] == pytest.approx(a.case.injection.speed_m_s * 1e3)
     table = review.table()
     assert "simulation" in table.splitlines()[1]
 
@@ -113,9 +133,17 @@ def test_review_of_a_simulator_run_finds_its_l_h_within_a_frame(tmp_path):
     assert review.simulation.l_h_m == pytest.approx(result.events.l_h_m, abs=1e-9)
     assert a.mu == pytest.approx(case.friction.mu, rel=0.03)
     rows, timelines, _ = rrd_contents(review.path)
-    assert temporal_rows(rows, timelines, "/world/rod/sim") == len(review.simulation.snap_t_s) + 1
-    assert temporal_rows(rows, timelines, "/world/rod/exp") == a.shapes.snapshots + 1
+    n_sim = len(review.simulation.snap_t_s)
+    assert temporal_rows(rows, timelines, "/world/rod/simulation") == n_sim + 1
+    assert temporal_rows(rows, timelines, "/world/rod/experiment") == a.shapes.snapshots + 1
     assert a.shapes.snapshots >= len(result.snapshot_t_s) - 2
+    # Wall contact drawn for the injected part only (the rod upstream is allocated too).
+    assert any(result.contact[i][result.centreline_m[i][0] < 0].any()
+               for i in range(len(result.contact)))  # fmt: skip
+    for entity in ("/world/rod/simulation/contact", "/world/rod/experiment/contact"):
+        xs = [p[0] for row in column_rows(review.path, entity, "Points3D:positions")
+              if row for p in row]  # fmt: skip
+        assert xs and min(xs) > 0, entity
 
 
 def test_review_with_a_sim_result_and_no_frames(recordings, tmp_path):
