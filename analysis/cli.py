@@ -23,7 +23,7 @@ DEFAULT_STUDY_FIGURES = ("fig4", "fig5")
 
 
 def register(subparsers: Any) -> None:
-    """Add analysis's subcommands (review, replay, figures) to `lockup`."""
+    """Add analysis's subcommands (review, replay, compare, figures) to `lockup`."""
     p = subparsers.add_parser(
         "review",
         help="experiment vs simulation vs theory in rerun (.rrd with a layout)",
@@ -31,7 +31,7 @@ def register(subparsers: Any) -> None:
         "the table beside the theory, and write an .rrd for the rerun viewer: the frames with "
         "the tracked centreline, the rod in 3-D inside the pipe, P against injected length for "
         "experiment, simulation and theory, the events, a summary. Timelines: time (since "
-        "injection) and injected_um (injected length, micrometres).",
+        "injection) and injected_mm (injected length, millimetres).",
     )
     p.add_argument("recording", metavar="RECORDING", help="a recording (.mcap)")
     sim = p.add_mutually_exclusive_group()
@@ -48,7 +48,7 @@ def register(subparsers: Any) -> None:
         "replay",
         help="show every channel of a recording in rerun",
         description="Write every channel of a recording (simulated or real: frames, force, "
-        "injector state, rod shapes, events, metadata) to an .rrd on the time and injected_um "
+        "injector state, rod shapes, events, metadata) to an .rrd on the time and injected_mm "
         "timelines.",
     )
     p.add_argument("recording", metavar="RECORDING", help="a recording (.mcap)")
@@ -57,9 +57,21 @@ def register(subparsers: Any) -> None:
     p.set_defaults(handler=run_replay)
 
     p = subparsers.add_parser(
+        "compare",
+        help="several runs side by side on P(l) in rerun (a test's runs, seeds)",
+        description="Analyse every injection run of the recordings given (the runs of a test, "
+        "simulations across seeds, or both), print l_h, P_h, l_l and mu per run with their "
+        "mean and spread, and write one .rrd with every run's P(l) side by side.",
+    )
+    p.add_argument("recordings", nargs="+", metavar="RECORDING", help="recordings (.mcap)")
+    p.add_argument("-o", "--output", metavar="FILE.rrd", help="default: FIRST-runs.rrd")
+    p.add_argument("--open", action="store_true", help="open the rerun viewer (needs a display)")
+    p.set_defaults(handler=run_compare)
+
+    p = subparsers.add_parser(
         "figures",
         help="the paper's Figs. 3b-8 as PNGs, from recordings and study results",
-        description="Fig. 3b (P against l, l_h marked) from recordings (experiment and "
+        description="Fig. 3b (P against l, l_h and lock-up marked) from recordings (experiment and "
         "simulated); Figs. 4 and 5, 6, 7, 8 from parameter-study results tables, chosen by "
         "their 'name' column (fig4 -> Figs. 4 and 5; fig6; fig7; fig8; others -> 4 and 5).",
     )
@@ -96,6 +108,16 @@ def run_replay(args: argparse.Namespace) -> int:
     print(how_to_open(path))
     if args.open and not has_display():
         print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")
+    return 0
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    from analysis.compare import write_comparison
+    from analysis.replay import how_to_open
+
+    comparison = write_comparison(args.recordings, args.output, spawn=args.open)
+    print(comparison.table())
+    print(how_to_open(comparison.path))
     return 0
 
 
@@ -164,7 +186,10 @@ def recording_figures(recordings: Sequence[str | Path], out_dir: str | Path) -> 
             )
             label = f"{kind} ({Path(a.path).stem})"
             c = a.curve
-            series.append(figures.Series(label, c.l_m, c.P_n, a.l_h_m, "o" if not sim else "s"))
+            l_l = a.columns()["events"]["l_l"] or a.l_l_force_m
+            series.append(
+                figures.Series(label, c.l_m, c.P_n, a.l_h_m, "o" if not sim else "-", l_l_m=l_l)
+            )
         th = analyses[0].theory
         stem = "fig3b" if len(groups) == 1 else f"fig3b-{name}"
         written.append(

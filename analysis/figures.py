@@ -51,6 +51,8 @@ class Series:
     P_n: np.ndarray
     l_h_m: float | None = None
     style: str = "o"
+    l_l_m: float | None = None
+    """Lock-up (the recording's own event, else the force's runaway)."""
 
 
 def _save(fig: Any, path: Path) -> Path:
@@ -64,32 +66,62 @@ def _save(fig: Any, path: Path) -> Path:
 def fig3b(
     series: Sequence[Series], path: str | Path, *, EI: float, w: float, dr: float, mu: float
 ) -> Path:
-    """Fig. 3b: injection force against injected length, l_h marked, with the theory."""
+    """Fig. 3b: injection force against injected length, l_h and lock-up marked, with
+    the theory. Measured curves (circles) are drawn over simulated ones (lines), so
+    that neither hides the other."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
     l_max = max(float(s.l_m.max()) for s in series) if series else 1.0
     l_th = np.linspace(0, min(l_max, 0.999 * theory.lockup_length(EI, w, dr, mu)), 400)
     P_th = [theory.force_after_helix(x, EI, w, dr, mu) for x in l_th]
-    ax.plot(l_th, np.array(P_th) * 1e3, "k-", lw=1.2, label="theory (Eqs. 6, 8)")
+    ax.plot(l_th, np.array(P_th) * 1e3, "k-", lw=1.2, label="theory (Eqs. 6, 8)", zorder=2)
     l_h = theory.helical_initiation_length(EI, w, dr, mu)
-    ax.axvline(l_h, color="k", ls=":", lw=1, label=f"Eq. 7: l_h = {l_h:.3f} m")
-    for s, color in zip(series, ("C0", "C3", "C2", "C1")):
+    ax.axvline(l_h, color="k", ls=":", lw=1, label=f"Eq. 7: $l_h$ = {l_h:.3f} m")
+    for i, (s, color) in enumerate(zip(series, ("C0", "C3", "C2", "C1"))):
         step = max(1, len(s.l_m) // 400)
-        ax.plot(s.l_m[::step], s.P_n[::step] * 1e3, s.style, ms=2.5, color=color,
-                mfc="none" if s.style == "o" else color, label=s.label)  # fmt: skip
+        measured = s.style == "o"
+        kw: dict[str, Any] = (
+            {"ms": 3.0, "mfc": "none", "mew": 0.9, "zorder": 4}
+            if measured
+            else {"lw": 1.3, "alpha": 0.8, "zorder": 3}
+        )
+        ax.plot(s.l_m[::step], s.P_n[::step] * 1e3, "o" if measured else "-", color=color,
+                label=s.label, **kw)  # fmt: skip
         if s.l_h_m is not None:
-            ax.axvline(
-                s.l_h_m, color=color, ls="--", lw=1, label=f"{s.label}: l_h = {s.l_h_m:.3f} m"
-            )
-    ax.set_xlabel("injected length l (m)")
-    ax.set_ylabel("injection force P (mN)")
+            ax.axvline(s.l_h_m, color=color, ls="--", lw=1,
+                       label=f"{_short(s.label)}: $l_h$ = {s.l_h_m:.3f} m")  # fmt: skip
+        if s.l_l_m is not None and len(s.l_m):
+            p = float(np.interp(s.l_l_m, s.l_m, s.P_n)) * 1e3
+            ax.plot([s.l_l_m], [p], "v" if measured else "X", ms=9, color=color, mec="k",
+                    zorder=5 + i, label=f"{_short(s.label)}: lock-up $l_l$ = {s.l_l_m:.3f} m")  # fmt: skip
+    ax.set_xlabel("injected length $l$ (m)")
+    ax.set_ylabel("injection force $P$ (mN)")
     finite = [np.nanmax(s.P_n) for s in series if len(s.P_n)]
     top = max([*finite, 3 * theory.helical_load(EI, w, dr)]) * 1e3
     lowest = min([0.0, *(float(np.nanmin(s.P_n)) for s in series if len(s.P_n))]) * 1e3
     ax.set_ylim(bottom=lowest - 0.03 * top, top=1.1 * top)  # not the diverging theory's
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left")
     ax.set_title("Injection force (paper Fig. 3b)")
     return _save(fig, Path(path))
+
+
+def _short(label: str) -> str:
+    """A series' kind without its file name: "virtual rig (demo-...)" -> "virtual rig"."""
+    return label.split(" (")[0]
+
+
+def _log_ticks(axis: Any, lo: float, hi: float) -> None:
+    """Plain-number ticks on a log axis at 1, 2, 3, 5 per decade, thinned to at most
+    six, with no minor labels (matplotlib's defaults overlap, e.g. 3e-2 and 4e-2)."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    decades = range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+    ticks = [m * 10.0**d for d in decades for m in (1, 2, 3, 5) if lo <= m * 10.0**d <= hi]
+    while len(ticks) > 6:
+        ticks = ticks[::2]
+    axis.set_major_locator(FixedLocator(ticks))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def _rows(table: ResultsTable | str | Path) -> list[dict[str, str]]:
@@ -104,13 +136,18 @@ def _col(rows: list[dict[str, str]], key: str) -> np.ndarray:
     return np.array([float(r[key]) if r.get(key) not in ("", None) else math.nan for r in rows])
 
 
+XI_DR = r"$\xi_{\delta r} = \delta r / \lambda$"
+L_H_BAR = r"$l_h / \lambda$"
+
+
 def _eq21_axes(
     ax: Any, xi: np.ndarray, mu: float = PAPER_MU, dmu: float = PAPER_MU_UNCERTAINTY
 ) -> None:
     x = np.geomspace(max(1e-3, 0.8 * np.nanmin(xi)), 1.25 * np.nanmax(xi), 200)
     f = theory.helical_initiation_length_dimensionless
-    ax.plot(x, [f(mu, v) for v in x], "k-", lw=1.2, label=f"Eq. 21, mu = {mu:g}")
-    ax.plot(x, [f(mu + dmu, v) for v in x], "k--", lw=0.8, label=f"mu = {mu:g} +- {dmu:g}")
+    ax.plot(x, [f(mu, v) for v in x], "k-", lw=1.2, label=rf"Eq. 21, $\mu$ = {mu:g}")
+    ax.plot(x, [f(mu + dmu, v) for v in x], "k--", lw=0.8,
+            label=rf"$\mu$ = {mu:g} $\pm$ {dmu:g}")  # fmt: skip
     ax.plot(x, [f(mu - dmu, v) for v in x], "k--", lw=0.8)
 
 
@@ -119,35 +156,45 @@ def _column_curve(ax: Any, xi: np.ndarray, mu: float) -> None:
     x = np.geomspace(max(1e-3, 0.8 * np.nanmin(xi)), 1.25 * np.nanmax(xi), 25)
     f = theory.helical_initiation_length_dimensionless
     ax.plot(x, [f(mu, v) * onset_delay(v, mu) for v in x], "C1:", lw=1.5,
-            label="Eq. 21 x finite-column delay")  # fmt: skip
+            label=r"Eq. 21 $\times$ finite-column delay")  # fmt: skip
+
+
+def _seed_spread(ax: Any, x: np.ndarray, y: np.ndarray, color: str, what: str) -> None:
+    """Every run as a small open square; where several seeds share an x, their mean
+    (filled) with a bar from the lowest to the highest."""
+    keys = np.unique(np.round(x[np.isfinite(x)], 6))
+    groups = [np.isclose(np.round(x, 6), k) & np.isfinite(y) for k in keys]
+    n_max = max((int(g.sum()) for g in groups), default=0)
+    if n_max <= 1:
+        ax.plot(x, y, "s", mfc="none", color=color, label=what)
+        return
+    ax.plot(x, y, "s", ms=4, mfc="none", color=color, alpha=0.6, label=f"{what}, each seed")
+    mean = np.array([np.nanmean(y[g]) if g.any() else np.nan for g in groups])
+    lo = np.array([np.nanmin(y[g]) if g.any() else np.nan for g in groups])
+    hi = np.array([np.nanmax(y[g]) if g.any() else np.nan for g in groups])
+    ax.errorbar(keys, mean, yerr=[mean - lo, hi - mean], fmt="o", ms=5, color=color,
+                capsize=3, label=f"{what}, mean and range of {n_max} seeds")  # fmt: skip
 
 
 def fig4(table: ResultsTable | str | Path, path: str | Path) -> Path:
-    """Fig. 4: l_h / lambda against xi_dr, simulations against Eq. 21 and its envelope."""
+    """Fig. 4: l_h / lambda against xi_dr, simulations (each seed, mean and range)
+    against Eq. 21 and its envelope."""
     rows = _rows(table)
     xi, lh = _col(rows, "xi_dr"), _col(rows, "l_h_bar")
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
     _eq21_axes(ax, xi)
     _column_curve(ax, xi, PAPER_MU)
-    ax.plot(xi, lh, "s", mfc="none", color="C0", label="simulation")
-    _mean_per_x(ax, xi, lh, "C0")
+    _seed_spread(ax, xi, lh, "C0", "simulation")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("xi_dr = dr / lambda")
-    ax.set_ylabel("l_h / lambda")
+    _log_ticks(ax.xaxis, *ax.get_xlim())
+    _log_ticks(ax.yaxis, *ax.get_ylim())
+    ax.set_xlabel(XI_DR)
+    ax.set_ylabel(L_H_BAR)
     ax.legend(fontsize=8)
     ax.set_title("Helical initiation against clearance (paper Fig. 4)")
     return _save(fig, Path(path))
-
-
-def _mean_per_x(ax: Any, x: np.ndarray, y: np.ndarray, color: str) -> None:
-    keys = np.unique(np.round(x, 6))
-    if len(keys) == len(x):
-        return
-    mean = [np.nanmean(y[np.round(x, 6) == k]) for k in keys]
-    std = [np.nanstd(y[np.round(x, 6) == k]) for k in keys]
-    ax.errorbar(keys, mean, yerr=std, fmt="none", ecolor=color, capsize=3)
 
 
 def fig5(table: ResultsTable | str | Path, path: str | Path) -> Path:
@@ -156,11 +203,12 @@ def fig5(table: ResultsTable | str | Path, path: str | Path) -> Path:
     xi, ph = _col(rows, "xi_dr"), _col(rows, "P_h_bar")
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
-    ax.axhline(2 * math.sqrt(2), color="k", lw=1.2, label="Eq. 22: 2 sqrt 2")
-    ax.plot(xi, ph, "s", mfc="none", color="C0", label="simulation")
-    _mean_per_x(ax, xi, ph, "C0")
-    ax.set_xlabel("xi_dr = dr / lambda")
-    ax.set_ylabel("P_h sqrt(dr / (EI w))")
+    ax.axhline(2 * math.sqrt(2), color="k", lw=1.2, label=r"Eq. 22: $2\sqrt{2}$")
+    _seed_spread(ax, xi, ph, "C0", "simulation")
+    ax.set_xscale("log")
+    _log_ticks(ax.xaxis, *ax.get_xlim())
+    ax.set_xlabel(XI_DR)
+    ax.set_ylabel(r"$P_h \sqrt{\delta r / (EI\, w)}$")
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=8)
     ax.set_title("Force at helical initiation (paper Fig. 5)")
@@ -182,8 +230,9 @@ def fig6(table: ResultsTable | str | Path, path: str | Path) -> Path:
         ax.axhline(theory.helical_initiation_length_dimensionless(mu, xi), color=color, ls="--",
                    lw=1)  # fmt: skip
     ax.set_xscale("log")
-    ax.set_xlabel("eta = v / v_sound")
-    ax.set_ylabel("l_h / lambda")
+    _log_ticks(ax.xaxis, *ax.get_xlim())
+    ax.set_xlabel(r"$\eta = v / v_{sound}$")
+    ax.set_ylabel(L_H_BAR)
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=8, title="dashed: Eq. 21", title_fontsize=8)
     ax.set_title("Helical initiation against speed (paper Fig. 6)")
@@ -206,8 +255,8 @@ def fig7(table: ResultsTable | str | Path, path: str | Path) -> Path:
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
     ax.plot(k, eq10, "k--", lw=1, label="Eq. 10 (Zheng & Sarmad)")
     ax.plot(kb, ll, "s", mfc="none", color="C0", label="simulation (self-contact or tip stop)")
-    ax.set_xlabel("kappa_n lambda")
-    ax.set_ylabel("l_l / lambda")
+    ax.set_xlabel(r"$\kappa_n \lambda$")
+    ax.set_ylabel(r"$l_l / \lambda$")
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=8)
     ax.set_title("Lock-up against natural curvature (paper Fig. 7)")
@@ -225,11 +274,13 @@ def fig8(table: ResultsTable | str | Path, path: str | Path) -> Path:
     _column_curve(ax, xi, float(np.nanmedian(mu)))
     for i, r in enumerate(np.unique(np.round(xr, 4))):
         sel = np.round(xr, 4) == r
-        ax.plot(xi[sel], lh[sel], "s", mfc="none", color=f"C{i}", label=f"xi_r = {r:g}")
+        ax.plot(xi[sel], lh[sel], "s", mfc="none", color=f"C{i}", label=rf"$\xi_r$ = {r:g}")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("xi_dr = dr / lambda")
-    ax.set_ylabel("l_h / lambda")
+    _log_ticks(ax.xaxis, *ax.get_xlim())
+    _log_ticks(ax.yaxis, *ax.get_ylim())
+    ax.set_xlabel(XI_DR)
+    ax.set_ylabel(L_H_BAR)
     ax.legend(fontsize=7)
     ax.set_title("Collapse over rod slenderness (paper Fig. 8)")
     return _save(fig, Path(path))
