@@ -1,7 +1,8 @@
 """`lockup demo`: the paper's D = 12 mm case as a full test on the virtual rig.
 
-Simulate the case, run the rig's test protocol (tare, inject to lock-up,
-withdraw) on the emulated devices driven by that simulation, write the recording
+Simulate the case (the reference), run the rig's test protocol (tare, inject to
+lock-up, withdraw) on the emulated devices driven by the live twin (the simulator
+stepped during the test with the injectors' actual motion), write the recording
 to recordings/ under a new name, review it (analysis: video, force, the
 simulation and the theory side by side in rerun) and print the summary.
 Needs no hardware and no display.
@@ -62,13 +63,16 @@ def run_demo(
 
     config = demo_config(pipe_diameter_m, runs, output_dir)
     say = print if progress else (lambda *a, **k: None)
-    say(f"1/3 simulating {config.case.name} (the virtual rig's physics)")
+    say(f"1/3 simulating {config.case.name} at the commanded speed (the reference)")
     result = simulate_for(config, progress=progress)
     clock = Clock(speedup=speedup)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     path = Path(output_dir) / f"demo-{config.case.name}-{stamp}.mcap"
-    say(f"2/3 running the test protocol on the virtual rig ({speedup:g}x real time)")
-    devices = open_virtual_devices(config, clock, result=result, progress=progress)
+    say(
+        f"2/3 running the test protocol on the virtual rig ({speedup:g}x real time; "
+        "the live twin steps the simulator with the injectors' motion)"
+    )
+    devices = open_virtual_devices(config, clock, progress=progress)
     try:
         test = run_test(config, devices, ConsoleOperator(assume_yes=True), path)
     finally:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import serial
 
@@ -31,6 +32,9 @@ class RigDevices:
     camera: Camera | None
     source: str = "rig"  # the recording's run.source: "rig" | "emulated" | "virtual-rig"
     closers: list[Callable[[], None]] = field(default_factory=list)
+    notice_sources: list[Any] = field(default_factory=list)
+    """Objects with `subscribe(fn)` delivering notices (t_ns, kind, text, value, fatal) that
+    the protocol records as events, e.g. the live twin's lag (rig.live_twin.Notice)."""
 
     def describe(self) -> dict[str, dict[str, str]]:
         """What `lockup rig check` prints and the recording stores."""

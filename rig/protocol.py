@@ -203,6 +203,15 @@ class ProtocolRun:
     def event(self, kind: str, text: str = "", value: float = math.nan) -> None:
         self.writer.event(self.clock.now_ns(), kind, text, value, self.run_index)
 
+    def _on_notice(self, notice: Any) -> None:
+        """A device's notice (the live twin's lag, its failure): an event, shown; a fatal
+        one stops the test like any fault."""
+        with contextlib.suppress(Exception):
+            self.writer.event(notice.t_ns, notice.kind, notice.text, notice.value, self.run_index)
+        self.operator.show(notice.text)
+        if notice.fatal and self.acq is not None:
+            self.acq._on_fault(RigError(notice.text))
+
     # -- the test ------------------------------------------------------------------------
     def run(self) -> ProtocolResult:
         from sim.recording import RecordingWriter
@@ -222,6 +231,8 @@ class ProtocolRun:
             jpeg_quality=self.config.camera.jpeg_quality,
             camera_fps=self.config.camera.fps,
         )
+        for source in self.devices.notice_sources:
+            source.subscribe(self._on_notice)
         reason: str | None = None
         try:
             self.acq.start()

@@ -1,7 +1,11 @@
 """The virtual rig: the emulated devices with the simulator as their physics.
 
 The rig software runs unchanged (same drivers, protocol, safety, recording); only
-the devices differ. Before the test the simulator injects the case's rod at the
+the devices differ. By default the physics is the live twin (`rig.live_twin`): the
+engine runs during the test, stepped with the injector's actual motion.
+
+The playback (`live=False`, the virtual rig before the live twin) is described
+here. Before the test the simulator injects the case's rod at the
 speed the rig will command (`simulate_for`). During the test the emulators read
 the injected length from the GRBL emulator's motion model (commanded speed and
 acceleration ramp on the shared clock) and ask `SimulationPhysics` for
@@ -26,6 +30,7 @@ from tqdm import tqdm
 from rig.clock import Clock
 from rig.config import RigConfig
 from rig.devices import RigDevices
+from rig.live_twin import EmulatorMotion, LiveTwin
 from sim.camera import CameraModel, render_frame
 from sim.engine import SimResult, simulate
 from sim.model import Case
@@ -133,16 +138,35 @@ def open_virtual_devices(
     result: SimResult | None = None,
     progress: bool = True,
     seed: int = 0,
+    live: bool = True,
+    max_real_time_factor: float | None = None,
 ) -> RigDevices:
-    """The devices of `config`, emulated, with the simulator as their physics."""
+    """The devices of `config`, emulated, with the simulator as their physics.
+
+    live (default): the live twin (`rig.live_twin`), the engine stepped during the
+    test with the GRBL emulator's motion; its notices (lag, engine failure) reach the
+    protocol through `RigDevices.notice_sources`. live=False: the playback of one
+    simulation at the commanded speed (`result`, or simulated now), as before the
+    live twin. `max_real_time_factor` throttles the live engine (tests).
+    """
     from rig.emulators.rig import open_emulated_devices
 
-    if result is None:
-        result = simulate_for(config, progress=progress)
     camera = camera_for(config) if config.camera.enabled else None
-    physics = SimulationPhysics(result, camera, seed=seed, progress=progress)
+    physics: SimulationPhysics | LiveTwin
+    if live:
+        physics = LiveTwin(
+            rig_case(config), clock, camera, seed=seed, max_real_time_factor=max_real_time_factor
+        )
+    else:
+        if result is None:
+            result = simulate_for(config, progress=progress)
+        physics = SimulationPhysics(result, camera, seed=seed, progress=progress)
     emu = open_emulated_devices(
         config, clock, physics, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
     )
     emu.devices.closers += [emu.grbl.close, emu.daq.close]
+    if isinstance(physics, LiveTwin):
+        physics.start(EmulatorMotion(emu.grbl, config.injector.master_axis, clock))
+        emu.devices.closers.append(physics.close)
+        emu.devices.notice_sources.append(physics)
     return emu.devices

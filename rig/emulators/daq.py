@@ -155,6 +155,9 @@ class DaqEmulator:
         if now < self._stall_until_ns:
             return
         due = int((now - self.t_start_ns) / self.period_ns) + 1
+        ready = getattr(self.physics, "ready_until_ns", None)
+        if ready is not None:  # a live physics (the live twin) has computed up to here
+            due = min(due, int((ready() - self.t_start_ns) / self.period_ns) + 1)
         if due - self.next_seq < self.burst:
             return
         out = bytearray()

@@ -2,7 +2,8 @@
 
 What it implements of GRBL 1.1h: `ok`/`error:N` per line; realtime `?` (status
 `<State|MPos:x,y,z|FS:f,0>`), `!` feed hold (decelerates: Hold:1, then Hold:0),
-`~` resume, 0x18 soft reset (ALARM:3 if moving; banner), 0x85 jog cancel;
+`~` resume, 0x18 soft reset (ALARM:3 if moving; banner), 0x85 jog cancel,
+0x90-0x94 feed override (re-plans the move in progress from its speed);
 `$$`, `$I`, `$X`, `$N=V`; `$J=` jogs; G90/G91, G20/G21, G0/G1 with F (mm/min,
 the vector feed); error:9 in Alarm, error:22 without a feed. Each move runs
 a trapezoidal speed profile with the per-axis limits ($110-$112 mm/min,
@@ -48,6 +49,8 @@ class _Move:
     a_mm_s2: float
     v0_mm_s: float = 0.0
     jog: bool = False
+    v_start_mm_s: float = 0.0  # a move re-planned while moving (feed override) starts here
+    feed_mm_min: float = 0.0  # the programmed feed (before the override)
     t_acc: float = field(init=False)
     t_cruise: float = field(init=False)
     t_dec: float = field(init=False)
@@ -58,6 +61,19 @@ class _Move:
         if v0 > 0:  # a pure deceleration (feed hold): v0 -> 0 over v0^2 / 2a
             self.t_acc, self.t_cruise, self.t_dec, self.v_peak = 0.0, 0.0, v0 / a, v0
             self.length_mm = v0 * v0 / (2 * a)
+            return
+        if self.v_start_mm_s > 0:  # from v_start to v (up or down), cruise, down to rest
+            vs = self.v_start_mm_s
+            d_dec = v * v / (2 * a)
+            d_ramp = abs(v * v - vs * vs) / (2 * a)
+            if d_ramp + d_dec > length:  # no room to cruise: the highest speed that fits
+                v = max(min(math.sqrt(max(a * length + vs * vs / 2, 0.0)), max(v, vs)), 1e-9)
+                d_dec = v * v / (2 * a)
+                d_ramp = abs(v * v - vs * vs) / (2 * a)
+            self.v_peak = v
+            self.t_acc = abs(v - vs) / a
+            self.t_dec = v / a
+            self.t_cruise = max(length - d_ramp - d_dec, 0.0) / v
             return
         d_acc = v * v / (2 * a)
         if 2 * d_acc >= length:
@@ -83,9 +99,11 @@ class _Move:
         tau = min(max((t_ns - self.start_ns) * 1e-9, 0.0), self.duration_s)
         if self.v0_mm_s > 0:
             return vp * tau - 0.5 * a * tau * tau, vp - a * tau
+        vs = self.v_start_mm_s
+        ramp = a if vp >= vs else -a
         if tau < self.t_acc:
-            return 0.5 * a * tau * tau, a * tau
-        s_acc = 0.5 * a * self.t_acc**2
+            return vs * tau + 0.5 * ramp * tau * tau, vs + ramp * tau
+        s_acc = vs * self.t_acc + 0.5 * ramp * self.t_acc**2
         if tau < self.t_acc + self.t_cruise:
             return s_acc + vp * (tau - self.t_acc), vp
         td = tau - self.t_acc - self.t_cruise
@@ -112,6 +130,7 @@ class GrblEmulator:
         self.remaining: tuple[np.ndarray, float, bool] | None = None  # after a hold
         self.absolute = True
         self.feed_mm_min: float | None = None
+        self.feed_override = 100  # percent (realtime 0x90-0x94)
         self.rx_log: list[tuple[int, bytes]] = []
         self.lines: list[str] = []
         self._lock = threading.RLock()
@@ -191,18 +210,52 @@ class GrblEmulator:
                 a = min(a, self.settings[120 + i] / abs(u))
         return v, a
 
-    def _start(self, target: np.ndarray, feed_mm_min: float, jog: bool, now: int) -> None:
+    def _start(
+        self,
+        target: np.ndarray,
+        feed_mm_min: float,
+        jog: bool,
+        now: int,
+        v_start_mm_s: float = 0.0,
+    ) -> None:
         delta = target - self.position_mm
         length = float(np.linalg.norm(delta))
         if length < 1e-9:
             return
         unit = delta / length
         v_max, a = self._limits(unit)
+        scale = 1.0 if jog or not math.isfinite(feed_mm_min) else self.feed_override / 100
         move = _Move(
-            now, self.position_mm.copy(), unit, length, min(feed_mm_min / 60, v_max), a, jog=jog
+            now,
+            self.position_mm.copy(),
+            unit,
+            length,
+            min(feed_mm_min / 60 * scale, v_max),
+            a,
+            jog=jog,
+            v_start_mm_s=v_start_mm_s,
+            feed_mm_min=feed_mm_min,
         )
         self._set_move(move, now)
         self.state = "Jog" if jog else "Run"
+
+    def _override(self, b: int, now: int) -> None:
+        """Feed override (0x90 100 %, 0x91/0x92 +-10 %, 0x93/0x94 +-1 %; 10-200 %): a
+        feed move in progress is re-planned from its current position and speed."""
+        step = {0x91: 10, 0x92: -10, 0x93: 1, 0x94: -1}.get(b)
+        new = 100 if step is None else min(200, max(10, self.feed_override + step))
+        if new == self.feed_override:
+            return
+        self.feed_override = new
+        move = self.move
+        if move is None or move.jog or move.v0_mm_s > 0 or self.state != "Run":
+            return
+        s, v = move.along(now)
+        if s >= move.length_mm - 1e-9:
+            return
+        self.position_mm = move.start_mm + move.unit * s
+        target = move.start_mm + move.unit * move.length_mm
+        self._start(target, move.feed_mm_min, False, now, v_start_mm_s=v)
 
     def _advance(self, now: int) -> None:
         """Finish moves whose time is up; start the next queued one."""
@@ -235,7 +288,8 @@ class GrblEmulator:
         self.position_mm = pos
         decel = _Move(now, pos, move.unit, 0.0, v, move.a_mm_s2, v0_mm_s=max(v, 1e-9))
         target = move.start_mm + move.unit * move.length_mm
-        self.remaining = (target, move.v_mm_s * 60, move.jog) if keep_remaining else None
+        feed = move.feed_mm_min or move.v_mm_s * 60
+        self.remaining = (target, feed, move.jog) if keep_remaining else None
         if not keep_remaining:
             self.queue = []
         self._set_move(decel, now)
@@ -260,6 +314,8 @@ class GrblEmulator:
                     self._start(target, feed, jog, now)
                     if self.move is None:
                         self.state = "Idle"
+            elif 0x90 <= b <= 0x94:
+                self._override(b, now)
             elif b == 0x85:
                 if self.state == "Jog":
                     self._decelerate(now, keep_remaining=False)
@@ -269,6 +325,7 @@ class GrblEmulator:
                 self._set_move(None, now)
                 self.queue, self.remaining = [], None
                 self.absolute, self.feed_mm_min = True, None
+                self.feed_override = 100  # GRBL restores the overrides on reset
                 if moving:
                     self.state = "Alarm"
                     self._send("ALARM:3\r\n")
@@ -398,7 +455,7 @@ class GrblEmulator:
                 continue
             self.rx_log.append((self.clock.now_ns(), data))
             for b in data:
-                if b in (0x3F, 0x21, 0x7E, 0x18, 0x85):
+                if b in (0x3F, 0x21, 0x7E, 0x18, 0x85) or 0x90 <= b <= 0x94:
                     self._realtime(b)
                 elif b == 0x0A:
                     self._line(pending.decode("ascii", "replace"))

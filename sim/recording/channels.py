@@ -148,6 +148,7 @@ EVENT_KINDS: tuple[str, ...] = (
     "safety_stop",
     "note",
     "target_reached",
+    "twin_lag",  # the virtual rig's live twin fell behind the clock; value: the lag, s
 )
 
 METADATA_CASE = "case"

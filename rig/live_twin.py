@@ -1,0 +1,712 @@
+"""The live twin: the simulator stepped alongside the test, with the injector's actual motion.
+
+The virtual rig's physics is a simulation that runs while the test runs. On the rig's
+clock, in chunks of `GRID_NS` (1 ms), the engine is advanced to the rig's time with
+the injected length that the injector controller actually produced over that chunk:
+
+* `EmulatorMotion`: the GRBL emulator's motion model (speed, acceleration ramps, feed
+  hold, resume, feed override, safety stops, the withdrawal), exact at any time;
+* `ReportedMotion`: the machine positions an injector controller reports (genuine
+  GRBL firmware), interpolated between reports. The engine then waits for the report
+  after each chunk, so force and frames arrive about one poll interval late.
+
+What the devices get from the engine (`LiveTwin` is the emulators' physics):
+
+* the load cell's sample at t is the injection force averaged over the millisecond
+  before t (the engine's 1 kHz output bins, interpolated to the sample time);
+* the camera's frame at t is rendered with the shared camera model from the rod's
+  centreline at t (interpolated between the chunk ends around t).
+
+Real-time honesty: a device asking for time t waits until the engine has reached t;
+nothing is ever extrapolated or held over. If the engine falls behind the clock by
+more than `LAG_LIMIT_S` while a device waits (speed-up too high, machine loaded), the
+twin sends a "twin_lag" notice with the lag (the protocol records it as an event
+and shows it) and again when the lag doubles, and a note when it has caught up. A
+failed engine (blow-up) is a fatal notice: the protocol stops the test with it.
+
+The engine lives behind `EngineAdapter`, the one class that touches sim.engine.
+"""
+
+from __future__ import annotations
+
+import array
+import collections
+import contextlib
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from rig.clock import Clock
+from sim.camera import CameraModel, render_frame
+from sim.errors import SimulationError
+from sim.model import Case
+from sim.recording.simulated import visible_nodes
+
+GRID_NS = 1_000_000
+"""Engine chunk: the injected length is taken from the controller's motion about every
+1 ms of rig time (a whole number of time steps) and varies linearly in between."""
+
+LAG_LIMIT_S = 0.05
+"""A device waiting for an engine more than this far (rig s) behind the clock is
+reported: 1 cm of injection at 0.2 m/s, 3 camera frames."""
+
+SNAPSHOT_KEEP_S = 1.0
+"""Rod states kept for the camera (rig seconds back from the engine's time)."""
+
+REST_LENGTH_M = 1e-4
+"""Injected length below which the rod counts as fully withdrawn."""
+
+
+# -- the engine -------------------------------------------------------------------------
+_ADVANCE_NOGIL: Any = None
+
+
+def _advance_nogil() -> Any:
+    """`sim.engine.kernels.advance` compiled once more with nogil=True (same source, same
+    options, cached beside the original under its own name): the engine thread then
+    steps while the rig's threads (acquisition, emulators, camera, recording) run.
+    Today's kernel holds the GIL; with it, the twin at 2x starved behind the camera.
+    If the engine's own kernel gets nogil=True, call it directly instead."""
+    global _ADVANCE_NOGIL
+    if _ADVANCE_NOGIL is None:
+        import types
+
+        import numba
+
+        from sim.engine import kernels as K
+
+        py = K.advance.py_func
+        code = py.__code__.replace(co_name="advance_nogil", co_qualname="advance_nogil")
+        fn = types.FunctionType(code, py.__globals__, "advance_nogil", py.__defaults__)
+        fn.__qualname__ = "advance_nogil"
+        fn.__module__ = py.__module__
+        options = {**K.advance.targetoptions, "nogil": True}
+        options.pop("nopython", None)
+        _ADVANCE_NOGIL = numba.njit(cache=True, **options)(fn)
+    return _ADVANCE_NOGIL
+
+
+class EngineAdapter:
+    """The engine, stepped to a time with a given injected length (everything the twin
+    asks of sim.engine, in one place so that a new stepping API changes only this class).
+
+    Today's engine (`sim.engine.state.Stepper`) computes the injected length as
+    l(t) = p[P_L_START] + p[P_V_INJ] t, so each `advance` sets the speed of its chunk
+    and re-bases the start so that l is continuous and exact at the chunk's end. The
+    rod starts straight with `START_ELEMENTS` elements inside the pipe, as in
+    `sim.engine.simulate`, with the same parameters, time step and seeded imperfection;
+    a twin driven at constant speed from rest therefore reproduces `simulate` to the
+    step. Negative speed (withdrawal) moves the injector's driven node back: nodes
+    that leave the pipe are put on the injector line (see the README's live-twin
+    section for what this does and does not model).
+    """
+
+    def __init__(self, case: Case, *, seed: int | None = None) -> None:
+        from sim.engine import kernels as K
+        from sim.engine.run import (
+            SPARE_ELEMENTS,
+            START_ELEMENTS,
+            build_params,
+        )
+        from sim.engine.stability import choose_dt
+        from sim.engine.state import Stepper, rod_props, straight_state
+
+        self._K = K
+        self.case = case
+        num = case.numerics
+        self.el = num.element_length_m
+        self.dt = choose_dt(case)
+        self.n = math.ceil(case.injection.target_length_m / self.el) + SPARE_ELEMENTS
+        self.start_elements = START_ELEMENTS
+        self.l_start_m = START_ELEMENTS * self.el
+        self.force_rate_hz = num.force_rate_hz
+        props = rod_props(case.rod, self.n, self.el, num.rotary_inertia_scale)
+        p = build_params(case, self.dt, self.l_start_m)
+        p[K.P_V_INJ] = 0.0
+        self.z_inj = float(p[K.P_Z_INJ])
+        state = straight_state(props, (self.l_start_m - self.n * self.el, 0.0, self.z_inj))
+        ip = np.zeros(K.N_IP, dtype=np.int64)
+        ip[K.IP_MODE] = K.MODE_INJECT
+        ip[K.IP_CLAMP] = 1 if num.injector == "clamped" else 0
+        self.seed = num.seed if seed is None else seed
+        self.stepper = Stepper(props, state, p, ip, seed=self.seed, n_out=65_536)
+        self._length = self.l_start_m
+        self._bins_read = 0
+
+    @property
+    def t_s(self) -> float:
+        """Engine time since this rod started, s."""
+        return self.stepper.t_s
+
+    @property
+    def length_m(self) -> float:
+        """Injected length now (the engine's: at least `l_start_m`)."""
+        return self._length
+
+    def step_index(self, t_s: float) -> int:
+        return int(round(t_s / self.dt))
+
+    def chunk_end_s(self, period_s: float) -> float:
+        """Engine time of the end of the next chunk of about `period_s`: a whole number
+        of steps, so that the speed within each chunk is the motion's own."""
+        steps = max(1, int(round(period_s / self.dt)))
+        return (self.stepper.it + steps) * self.dt
+
+    def advance(self, t_s: float, length_m: float) -> None:
+        """Run to engine time `t_s`, the injected length going linearly to `length_m`."""
+        K, st = self._K, self.stepper
+        it0, it1 = st.it, self.step_index(t_s)
+        if it1 <= it0:
+            return
+        length_m = max(float(length_m), self.l_start_m)
+        v = (length_m - self._length) / ((it1 - it0) * self.dt)
+        st.p[K.P_V_INJ] = v
+        st.p[K.P_L_START] = self._length - v * it0 * self.dt
+        while True:
+            status = self._run(it1)
+            if status != K.OUTPUT_FULL:
+                break
+            self._grow_output()
+        self._length = float(st.p[K.P_L_START] + v * st.it * self.dt)
+        if status in (K.NON_FINITE, K.STRAIN):
+            from sim.engine.run import _blow_up
+
+            raise _blow_up(self.case, st, status, self._length)
+
+    def _run(self, it_end: int) -> int:
+        """`Stepper.advance(it_end)`, through the kernel that releases the GIL."""
+        st = self.stepper
+        s, pr = st.state, st.props
+        return int(
+            _advance_nogil()(
+                s.x, s.v, s.q, s.om, pr.l0, pr.node_len, pr.d0, pr.kappa0, pr.mass,
+                pr.inertia, pr.inv, pr.shear_k, pr.bend_k, st.p, st.ip, st.rng, st.ist,
+                st.acc, st._sig_prev, st._kap_prev, st._force, st._torque, st.normal,
+                st._work, st.out_p, st.out_l, st.out_tip, int(it_end),
+            )
+        )  # fmt: skip
+
+    def _grow_output(self) -> None:
+        st = self.stepper
+        for name in ("out_p", "out_l", "out_tip"):
+            old = getattr(st, name)
+            new = np.zeros(2 * len(old))
+            new[: len(old)] = old
+            setattr(st, name, new)
+
+    def new_force_bins(self) -> np.ndarray:
+        """The 1 kHz force bins completed since the last call (mean P over each bin, N);
+        bin k spans engine time [k, k+1) / force_rate_hz."""
+        k1 = int(self.stepper.ist[self._K.IS_NOUT])
+        out = self.stepper.out_p[self._bins_read : k1].copy()
+        self._bins_read = k1
+        return out
+
+    @property
+    def bins_read(self) -> int:
+        return self._bins_read
+
+    def centreline(self) -> np.ndarray:
+        """Node positions (3, n+1), m; nodes upstream of the injector on its line."""
+        st = self.stepper
+        x = st.state.x.copy()
+        i0 = int(st.ist[self._K.IS_I0]) if st.it > 0 else self.n - self.start_elements
+        idx = np.arange(i0)
+        x[0, :i0] = self._length - (self.n - idx) * self.el
+        x[1, :i0] = 0.0
+        x[2, :i0] = self.z_inj
+        return x
+
+    def tip_x_m(self) -> float:
+        return float(self.stepper.state.x[0, -1])
+
+    def self_contact(self) -> bool:
+        """Whether two distant segments of the rod touch (today's engine has no rod-rod
+        contact: beyond this the rod passes through itself)."""
+        from sim.engine.events import self_contact
+
+        st = self.stepper
+        if st.it == 0:
+            return False
+        i0 = int(st.ist[self._K.IS_I0])
+        touching, _, _, _ = self_contact(
+            st.state.x, i0, self.case.rod.diameter_m, self.case.dr_m, self.el
+        )
+        return touching
+
+
+# -- where the injected length comes from ----------------------------------------------
+class Motion(Protocol):
+    def known_until_ns(self) -> int:
+        """Rig time up to which the motion is known."""
+        ...
+
+    def length_m(self, t_ns: int) -> float:
+        """Injected length at rig time t (<= known_until_ns())."""
+        ...
+
+
+class EmulatorMotion:
+    """The GRBL emulator's motion model: the master axis at any past rig time."""
+
+    def __init__(self, grbl: Any, axis: str, clock: Clock) -> None:
+        self.grbl, self.axis, self.clock = grbl, axis, clock
+
+    def known_until_ns(self) -> int:
+        return self.clock.now_ns()
+
+    def length_m(self, t_ns: int) -> float:
+        return float(self.grbl.axis_mm(self.axis, t_ns)) * 1e-3
+
+
+class ReportedMotion:
+    """Machine positions reported by the injector controller (genuine firmware), as the
+    rig's driver received them (`driver.status`, stamped mid round trip); linear between
+    reports. `poll()` collects new reports; the motion is known up to the latest one."""
+
+    def __init__(self, driver: Any, axis: str) -> None:
+        self.driver, self.axis = driver, axis
+        self._t: array.array[int] = array.array("q")
+        self._l: array.array[float] = array.array("d")
+        self._lock = threading.Lock()
+
+    def poll(self) -> None:
+        st = self.driver.status
+        if st is None:
+            return
+        with self._lock:
+            if self._t and st.t_ns <= self._t[-1]:
+                return
+            self._t.append(int(st.t_ns))
+            self._l.append(st.axis_mm(self.axis) * 1e-3)
+
+    def known_until_ns(self) -> int:
+        self.poll()
+        with self._lock:
+            return self._t[-1] if self._t else -(1 << 62)
+
+    def length_m(self, t_ns: int) -> float:
+        with self._lock:
+            n = len(self._t)
+            if n == 0:
+                return 0.0
+            i = int(np.searchsorted(np.frombuffer(self._t, dtype=np.int64), t_ns))
+            if i <= 0:
+                return self._l[0]
+            if i >= n:
+                return self._l[-1]
+            t0, t1 = self._t[i - 1], self._t[i]
+            w = (t_ns - t0) / (t1 - t0)
+            return self._l[i - 1] + w * (self._l[i] - self._l[i - 1])
+
+
+# -- the twin's physics, stepped on a grid ----------------------------------------------
+@dataclass(frozen=True)
+class Notice:
+    """What the twin tells the rig: "twin_lag" (value: lag, rig s) or "note"."""
+
+    t_ns: int
+    kind: str
+    text: str
+    value: float = math.nan
+    fatal: bool = False
+
+
+class TwinCore:
+    """The engine on the rig's time grid: a fresh rod each time an injection starts
+    from the fully withdrawn position, force bins and rod states stamped in rig time.
+    Shared by the live twin (threaded) and `offline_run` (the reference)."""
+
+    def __init__(
+        self,
+        case: Case,
+        t0_ns: int,
+        *,
+        keep_snapshots_s: float = SNAPSHOT_KEEP_S,
+        lock: Any = None,
+    ) -> None:
+        self.case = case
+        # guards what readers see (bins, states, t_ns); only the stepping thread writes
+        self.lock: Any = lock if lock is not None else threading.Lock()
+        self.t0_ns = int(t0_ns)
+        self.t_ns = self.t0_ns  # engine time, rig ns
+        self.rods = 0  # fresh rods started (injections from rest)
+        self.engine = EngineAdapter(case)
+        self._base_ns = self.t0_ns  # rig time of the current rod's engine t = 0
+        self.bin_end_ns = array.array("q")
+        self.bin_p = array.array("d")
+        self.snapshots: collections.deque[tuple[int, np.ndarray]] = collections.deque(
+            maxlen=max(2, int(keep_snapshots_s * 1e9 / GRID_NS))
+        )
+        self.snapshots.append((self.t_ns, self.engine.centreline()))
+        self.last_rig_length_m = 0.0
+
+    def _fresh_rod(self, at_ns: int) -> None:
+        """Start a new rod at rest at the injector (seed + number of rods before)."""
+        with self.lock:
+            self._collect()
+        self.rods += 1
+        self.engine = EngineAdapter(self.case, seed=self.case.numerics.seed + self.rods - 1)
+        self._base_ns = at_ns
+
+    def next_t_ns(self) -> int:
+        """Rig time at the end of the next chunk."""
+        return self._base_ns + round(self.engine.chunk_end_s(GRID_NS * 1e-9) * 1e9)
+
+    def step(self, length_at: Callable[[int], float]) -> None:
+        """Advance one chunk, to `next_t_ns()`, reaching the injected length
+        `length_at(next_t_ns())`. An injection from the fully withdrawn position
+        starts a fresh rod (the rig's step (iii): the rod re-threaded straight)."""
+        t1 = self.next_t_ns()
+        rig_length_m = length_at(t1)
+        eng = self.engine
+        at_rest = eng.length_m <= eng.l_start_m + 1e-12
+        withdrawn = self.last_rig_length_m <= eng.l_start_m
+        if at_rest and withdrawn and rig_length_m > eng.l_start_m:
+            self._fresh_rod(self.t_ns)
+            eng = self.engine
+            t1 = self.next_t_ns()
+            rig_length_m = length_at(t1)
+        eng.advance((t1 - self._base_ns) * 1e-9, rig_length_m)
+        self.last_rig_length_m = rig_length_m
+        x = eng.centreline()
+        with self.lock:
+            self._collect()
+            self.snapshots.append((t1, x))
+            self.t_ns = t1
+
+    def _collect(self) -> None:
+        eng = self.engine
+        k0 = eng.bins_read
+        bins = eng.new_force_bins()
+        if len(bins):
+            period = 1e9 / eng.force_rate_hz
+            ends = self._base_ns + ((np.arange(len(bins)) + k0 + 1) * period).astype(np.int64)
+            self.bin_end_ns.extend(ends.tolist())
+            self.bin_p.extend(bins.tolist())
+
+    # -- what the devices read (callers make sure the engine is past t) -----------------
+    def force_at(self, t_ns: int) -> float:
+        """Mean injection force over the bin ending at t (interpolated), N."""
+        ends = np.frombuffer(self.bin_end_ns, dtype=np.int64)
+        if len(ends) == 0:
+            return 0.0
+        i = int(np.searchsorted(ends, t_ns))
+        if i <= 0:
+            return float(self.bin_p[0])
+        if i >= len(ends):
+            return float(self.bin_p[-1])
+        t0, t1 = int(ends[i - 1]), int(ends[i])
+        w = (t_ns - t0) / (t1 - t0) if t1 > t0 else 1.0
+        return float(self.bin_p[i - 1] + w * (self.bin_p[i] - self.bin_p[i - 1]))
+
+    def centreline_at(self, t_ns: int) -> np.ndarray | None:
+        """The rod's centreline at rig time t, linear between chunk ends; None if t is
+        older than the states kept."""
+        snaps = self.snapshots
+        if not snaps or t_ns < snaps[0][0]:
+            return None
+        # the newest first: the camera asks for recent times
+        for k in range(len(snaps) - 1, -1, -1):
+            ta, xa = snaps[k]
+            if ta <= t_ns:
+                if k + 1 >= len(snaps):
+                    return xa.copy()
+                tb, xb = snaps[k + 1]
+                w = (t_ns - ta) / (tb - ta)
+                return xa + w * (xb - xa)
+        return None
+
+
+@dataclass
+class OfflineRun:
+    """The reference: the twin's physics for a given motion, computed without threads."""
+
+    t_ns: np.ndarray  # force bin ends
+    force_n: np.ndarray
+    snapshot_t_ns: np.ndarray
+    centreline_m: np.ndarray  # (k, 3, n+1)
+    core: TwinCore
+
+    def force_at(self, t_ns: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(t_ns, dtype=np.float64), self.t_ns, self.force_n)
+
+
+def offline_run(
+    case: Case,
+    length_m: Callable[[int], float],
+    t0_ns: int,
+    t1_ns: int,
+    *,
+    snapshot_every_ns: int = 0,
+) -> OfflineRun:
+    """The twin's physics driven by `length_m(t_ns)` from t0 to t1 on the same grid as
+    the live twin (the same motion gives the same force, step for step)."""
+    core = TwinCore(case, t0_ns, keep_snapshots_s=2 * GRID_NS * 1e-9)
+    snap_t: list[int] = []
+    snaps: list[np.ndarray] = []
+    next_snap = t0_ns
+    while core.next_t_ns() <= t1_ns:
+        core.step(length_m)
+        if snapshot_every_ns and core.t_ns >= next_snap:
+            snap_t.append(core.t_ns)
+            snaps.append(core.snapshots[-1][1])
+            next_snap += snapshot_every_ns
+    return OfflineRun(
+        np.frombuffer(core.bin_end_ns, dtype=np.int64).copy(),
+        np.frombuffer(core.bin_p, dtype=np.float64).copy(),
+        np.array(snap_t, dtype=np.int64),
+        np.stack(snaps) if snaps else np.zeros((0, 3, core.engine.n + 1)),
+        core,
+    )
+
+
+# -- the camera's renderer --------------------------------------------------------------
+class FrameRenderer:
+    """The shared camera model's picture of a centreline; the sensor noise comes from a
+    pre-drawn field read at a random offset per frame (drawing 330 k Gaussian numbers
+    per frame would cost half the rendering)."""
+
+    def __init__(self, camera: CameraModel, rod_diameter_m: float, seed: int = 0) -> None:
+        self.camera = camera
+        self.d = rod_diameter_m
+        self.rng = np.random.default_rng(seed)
+        size = camera.width_px * camera.height_px
+        self._noise = (self.rng.standard_normal(2 * size, dtype=np.float32) * 2.0).astype(
+            np.float32
+        )
+        self._clean_empty = render_frame(camera, None, self.d, self.rng, noise=0.0)
+
+    def _noisy(self, clean: np.ndarray) -> np.ndarray:
+        size = clean.size
+        off = int(self.rng.integers(0, len(self._noise) - size))
+        out = clean.astype(np.float32) + self._noise[off : off + size].reshape(clean.shape)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+    def render(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        nodes = None if centreline_m is None else visible_nodes(centreline_m)
+        if nodes is None:
+            return self._noisy(self._clean_empty)
+        return self._noisy(render_frame(self.camera, nodes, self.d, self.rng, noise=0.0))
+
+    def render_clean(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        """Without noise (uint8), for tests."""
+        nodes = None if centreline_m is None else visible_nodes(centreline_m)
+        return render_frame(self.camera, nodes, self.d, self.rng, noise=0.0)
+
+
+# -- the live twin ----------------------------------------------------------------------
+class LiveTwin:
+    """The engine running beside the test: the emulators' `ForcePhysics` and `FramePhysics`.
+
+    `start(motion)` starts the engine thread at the clock's current time; the devices
+    call `force_n(t, l)` and `frame(t, l)` (l is ignored: the twin has its own motion
+    source), which wait until the engine has reached t. `subscribe(fn)` delivers the
+    twin's notices (past ones first). `max_real_time_factor` throttles the engine
+    (engine seconds per real second), for the lag test.
+    """
+
+    def __init__(
+        self,
+        case: Case,
+        clock: Clock,
+        camera: CameraModel | None = None,
+        *,
+        seed: int = 0,
+        max_real_time_factor: float | None = None,
+        wait_timeout_s: float = 30.0,
+    ) -> None:
+        self.case = case
+        self.clock = clock
+        self.camera = camera
+        self.renderer = FrameRenderer(camera, case.rod.diameter_m, seed) if camera else None
+        self.max_rtf = max_real_time_factor
+        self.wait_timeout_s = wait_timeout_s
+        self.core: TwinCore | None = None
+        self.motion: Motion | None = None
+        self.error: Exception | None = None
+        self.notices: list[Notice] = []
+        self._subscribers: list[Callable[[Notice], None]] = []
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._waiting = 0
+        self._last_read_real = -math.inf  # when a device last asked (time.monotonic)
+        self._worst_lag_s = 0.0  # since the last check
+        self._reported_lag_s = 0.0  # the lag last reported (0: not lagging)
+        self.max_lag_s = 0.0
+        self.engine_wall_s = 0.0
+        self._contact_rod = -1  # the rod whose self-contact was reported
+
+    # -- lifecycle ---------------------------------------------------------------------
+    def start(self, motion: Motion) -> None:
+        """Load the compiled engine and renderer (seconds when cold), then run the engine
+        thread from the clock's current time."""
+        warm = EngineAdapter(self.case)
+        warm.advance(warm.chunk_end_s(GRID_NS * 1e-9), warm.l_start_m)
+        if self.renderer is not None:
+            self.renderer.render(warm.centreline())
+        self.motion = motion
+        self.core = TwinCore(self.case, self.clock.now_ns(), lock=self._cond)
+        self._thread = threading.Thread(target=self._loop, name="live-twin", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    def subscribe(self, fn: Callable[[Notice], None]) -> None:
+        with self._cond:
+            past = list(self.notices)
+            self._subscribers.append(fn)
+        for n in past:
+            fn(n)
+
+    def _notify(self, notice: Notice) -> None:
+        with self._cond:
+            self.notices.append(notice)
+            subs = list(self._subscribers)
+        for fn in subs:  # a subscriber's failure must not stop the engine
+            with contextlib.suppress(Exception):
+                fn(notice)
+
+    # -- the engine thread -------------------------------------------------------------
+    def _loop(self) -> None:
+        assert self.core is not None and self.motion is not None
+        core, motion = self.core, self.motion
+        next_check = core.t_ns
+        wall0 = time.perf_counter()
+        sim0 = core.t_ns
+        try:
+            while not self._stop.is_set():
+                horizon = min(self.clock.now_ns(), motion.known_until_ns())
+                steps = 0
+                while core.next_t_ns() <= horizon and steps < 50:
+                    t_w = time.perf_counter()
+                    core.step(motion.length_m)  # publishes under self._cond
+                    self.engine_wall_s += time.perf_counter() - t_w
+                    steps += 1
+                    if self.max_rtf is not None:
+                        ahead = (core.t_ns - sim0) * 1e-9 / self.max_rtf - (
+                            time.perf_counter() - wall0
+                        )
+                        if ahead > 0:
+                            time.sleep(ahead)
+                if steps:
+                    with self._cond:
+                        self._cond.notify_all()
+                now = self.clock.now_ns()
+                if now >= next_check:
+                    self._check_lag(now, core)
+                    self._check_self_contact(core)
+                    next_check = now + 50 * GRID_NS
+                if steps == 0:
+                    # nothing to do until the next grid point (or the next report)
+                    wait = (core.next_t_ns() - self.clock.now_ns()) * 1e-9
+                    time.sleep(min(max(self.clock.real_s(wait), 2e-4), 0.005))
+        except Exception as exc:  # a blow-up: tell the rig, release the waiting devices
+            self.error = exc
+            text = str(exc) if isinstance(exc, SimulationError) else f"{type(exc).__name__}: {exc}"
+            self._notify(
+                Notice(self.clock.now_ns(), "note", f"live twin stopped: {text}", fatal=True)
+            )
+            with self._cond:
+                self._cond.notify_all()
+
+    def _check_self_contact(self, core: TwinCore) -> None:
+        """Today's engine has no rod-rod contact: say once per rod when it passes itself."""
+        if self._contact_rod == core.rods:
+            return
+        touching = core.engine.self_contact()  # (the stepping thread: no lock needed)
+        length = core.engine.length_m
+        if touching:
+            self._contact_rod = core.rods
+            self._notify(
+                Notice(
+                    self.clock.now_ns(),
+                    "note",
+                    f"live twin: the rod touches itself at l = {length:.3f} m (the paper's "
+                    "simulated lock-up); the engine has no rod-rod contact, so past this point "
+                    "the simulated rod passes through itself",
+                    length,
+                )
+            )
+
+    def _check_lag(self, now: int, core: TwinCore) -> None:
+        """Report the lag while devices are reading (the engine's distance behind the
+        clock, or the lateness of a device's answer, the larger)."""
+        with self._cond:
+            reading = time.monotonic() - self._last_read_real < 0.5
+            backlog = (now - core.t_ns) * 1e-9 - GRID_NS * 1e-9 if reading else 0.0
+            lag = max(self._worst_lag_s, backlog)
+            self._worst_lag_s = 0.0
+        self.max_lag_s = max(self.max_lag_s, lag)
+        if lag > LAG_LIMIT_S and lag >= 2 * self._reported_lag_s:
+            self._reported_lag_s = lag
+            self._notify(
+                Notice(
+                    now,
+                    "twin_lag",
+                    f"live twin {lag * 1e3:.0f} ms behind the clock (speed-up "
+                    f"{self.clock.speedup:g}): force and frames arrive that late",
+                    lag,
+                )
+            )
+        elif lag < 0.5 * LAG_LIMIT_S and self._reported_lag_s > 0:
+            self._reported_lag_s = 0.0
+            self._notify(Notice(now, "note", "live twin caught up with the clock", lag))
+
+    def _wait_for(self, t_ns: int) -> TwinCore:
+        """Block until the engine has reached rig time t; returns the core (locked by caller)."""
+        core = self.core
+        if core is None:
+            raise SimulationError("live twin not started")
+        if core.t_ns >= t_ns:
+            return core
+        deadline = time.monotonic() + self.wait_timeout_s
+        self._waiting += 1
+        try:
+            while core.t_ns < t_ns:
+                if self.error is not None:
+                    raise SimulationError(f"live twin stopped: {self.error}")
+                if self._stop.is_set():
+                    raise SimulationError("live twin closed")
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise SimulationError(
+                        f"live twin {self.wait_timeout_s:g} s (real) behind: engine at "
+                        f"{(core.t_ns - core.t0_ns) * 1e-9:.3f} s"
+                    )
+                self._cond.wait(min(remaining, 0.05))
+        finally:
+            self._waiting -= 1
+        self._last_read_real = time.monotonic()
+        late = (self.clock.now_ns() - t_ns) * 1e-9
+        self._worst_lag_s = max(self._worst_lag_s, late)
+        return core
+
+    # -- ForcePhysics / FramePhysics ---------------------------------------------------------
+    def ready_until_ns(self) -> int:
+        """Rig time up to which force and frames can be had without waiting."""
+        self._last_read_real = time.monotonic()
+        core = self.core
+        return core.t_ns if core is not None else -(1 << 62)
+
+    def force_n(self, t_ns: int, injected_length_m: float) -> float:
+        with self._cond:
+            return self._wait_for(t_ns).force_at(t_ns)
+
+    def frame(self, t_ns: int, injected_length_m: float) -> np.ndarray | None:
+        if self.renderer is None:
+            return None
+        with self._cond:
+            x = self._wait_for(t_ns).centreline_at(t_ns)
+        return self.renderer.render(x)
