@@ -3,7 +3,8 @@
 What it implements of GRBL 1.1h: `ok`/`error:N` per line; realtime `?` (status
 `<State|MPos:x,y,z|FS:f,0>`, or WPos with WCO when $10=0), `!` feed hold
 (decelerates: Hold:1, then Hold:0; from Idle straight to Hold:0), `~` resume,
-0x18 soft reset (ALARM:3 if moving; banner), 0x85 jog cancel; `$$`, `$I`,
+0x18 soft reset (ALARM:3 if moving; banner), 0x85 jog cancel, 0x90-0x94 feed
+override (re-plans the move in progress from its speed); `$$`, `$I`,
 `$X`, `$N=V`; `$J=` jogs; G90/G91, G20/G21, G0/G1 with F (mm/min, the vector
 feed), G10 L20 P1 (work offset); error:9 in Alarm, error:22 without a feed.
 Each move runs a trapezoidal speed profile with the per-axis limits
@@ -60,7 +61,7 @@ ALARM_DEAF_S = 0.5
 """A reset this soon (rig s) after a limit alarm is swallowed, as by genuine GRBL."""
 WCO_EVERY = 10
 """WCO goes into every 10th report (GRBL's idle refresh count), and when it changed."""
-_REALTIME = (0x3F, 0x21, 0x7E, 0x18, 0x85)
+_REALTIME = (0x3F, 0x21, 0x7E, 0x18, 0x85, 0x90, 0x91, 0x92, 0x93, 0x94)
 
 
 @dataclass
@@ -79,6 +80,7 @@ class _Move:
     v0_mm_s: float = 0.0
     jog: bool = False
     hold: bool = False
+    feed_mm_min: float = 0.0  # the programmed feed (before the feed override)
     t_acc: float = field(init=False)
     t_cruise: float = field(init=False)
     t_dec: float = field(init=False)
@@ -160,6 +162,7 @@ class GrblEmulator:
         self.remaining: tuple[np.ndarray, float, bool] | None = None  # after a hold
         self.absolute = True
         self.feed_mm_min: float | None = None
+        self.feed_override = 100  # percent (realtime 0x90-0x94)
         self.rx_log: list[tuple[int, bytes]] = []
         self.lines: list[str] = []
         self.halted = False  # ALARM:1/2: deaf but to a reset
@@ -273,15 +276,31 @@ class GrblEmulator:
                 a = min(a, self.settings[120 + i] / abs(u))
         return v, a
 
-    def _start(self, target: np.ndarray, feed_mm_min: float, jog: bool, now: int) -> None:
+    def _start(
+        self,
+        target: np.ndarray,
+        feed_mm_min: float,
+        jog: bool,
+        now: int,
+        v_start_mm_s: float = 0.0,
+    ) -> None:
         delta = target - self.position_mm
         length = float(np.linalg.norm(delta))
         if length < 1e-9:
             return
         unit = delta / length
         v_max, a = self._limits(unit)
+        scale = 1.0 if jog or not math.isfinite(feed_mm_min) else self.feed_override / 100
         move = _Move(
-            now, self.position_mm.copy(), unit, length, min(feed_mm_min / 60, v_max), a, jog=jog
+            now,
+            self.position_mm.copy(),
+            unit,
+            length,
+            min(feed_mm_min / 60 * scale, v_max),
+            a,
+            jog=jog,
+            v0_mm_s=v_start_mm_s,
+            feed_mm_min=feed_mm_min,
         )
         self._set_move(move, now)
         self.state = "Jog" if jog else "Run"
@@ -297,14 +316,33 @@ class GrblEmulator:
         if extra < 1e-9 or float(np.dot(delta / extra, move.unit)) < 1 - 1e-9:
             return False
         v_max, a = self._limits(move.unit)
-        v = min(feed_mm_min / 60, v_max)
+        v = min(feed_mm_min / 60 * self.feed_override / 100, v_max)
         if abs(v - move.v_mm_s) > 1e-6 * max(v, 1.0):
             return False
         s, speed = move.along(now)
         pos = move.start_mm + move.unit * s
         length = float(np.linalg.norm(target - pos))
-        self._set_move(_Move(now, pos, move.unit.copy(), length, v, a, v0_mm_s=speed), now)
+        joined = _Move(now, pos, move.unit.copy(), length, v, a, v0_mm_s=speed,
+                       feed_mm_min=feed_mm_min)  # fmt: skip
+        self._set_move(joined, now)
         return True
+
+    def _override(self, b: int, now: int) -> None:
+        """Feed override (0x90 100 %, 0x91/0x92 +-10 %, 0x93/0x94 +-1 %; 10-200 %): a
+        feed move in progress is re-planned from its current position and speed."""
+        step = {0x91: 10, 0x92: -10, 0x93: 1, 0x94: -1}.get(b)
+        new = 100 if step is None else min(200, max(10, self.feed_override + step))
+        if new == self.feed_override:
+            return
+        self.feed_override = new
+        move = self.move
+        if move is None or move.jog or move.hold or self.state != "Run":
+            return
+        s, v = move.along(now)
+        if s >= move.length_mm - 1e-9:
+            return
+        self.position_mm = move.start_mm + move.unit * s
+        self._start(move.end_mm, move.feed_mm_min or move.v_mm_s * 60, False, now, v_start_mm_s=v)
 
     def _advance(self, now: int) -> None:
         """Finish moves whose time is up; start the next queued one; send a due banner."""
@@ -339,7 +377,8 @@ class GrblEmulator:
         pos = move.start_mm + move.unit * s
         self.position_mm = pos
         decel = _Move(now, pos, move.unit, 0.0, v, move.a_mm_s2, v0_mm_s=max(v, 1e-9), hold=True)
-        self.remaining = (move.end_mm, move.v_mm_s * 60, move.jog) if keep_remaining else None
+        feed = move.feed_mm_min or move.v_mm_s * 60
+        self.remaining = (move.end_mm, feed, move.jog) if keep_remaining else None
         if not keep_remaining:
             self.queue = []
         self._set_move(decel, now)
@@ -382,6 +421,8 @@ class GrblEmulator:
                     self._line(line, now)
         elif b == 0x85 and self.state == "Jog":
             self._decelerate(now, keep_remaining=False)
+        elif 0x90 <= b <= 0x94:
+            self._override(b, now)
 
     def _soft_reset(self, now: int) -> None:
         if self.halted and now - self._halt_ns < ALARM_DEAF_S * 1e9:
@@ -390,6 +431,7 @@ class GrblEmulator:
         self.position_mm = self._position(now)
         self._set_move(None, now)
         self._reset_state()
+        self.feed_override = 100  # GRBL restores the overrides on reset
         if self.halted or moving:
             self.state = "Alarm"
         elif self.state != "Alarm":
