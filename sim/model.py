@@ -49,6 +49,10 @@ G_STANDARD = 9.80665
 FRAME_RATE_HZ = 60000 / 1001
 """The camera's nominal NTSC rate, 59.94 fps (never write 59.94 by hand)."""
 
+MAX_DT_SAFETY = 0.55
+"""The largest fraction of the stated stability limit at which the engine's results
+were measured to be right in every case tried (sim/engine/stability.py)."""
+
 RIG_MAX_SPEED_M_S = 0.20
 """Fastest injection the rig's injectors can drive (paper section 3.1)."""
 
@@ -409,7 +413,11 @@ class Numerics(Section):
         optional=True,
     )
     dt_safety: float = num(
-        0.5, "fraction of the stability limit used by the automatic step", lo=0, hi=1, lo_open=True
+        0.5,
+        "fraction of the stability limit used by the automatic step",
+        lo=0,
+        hi=MAX_DT_SAFETY,
+        lo_open=True,
     )
     contact_law: str = choice(
         "linear", "wall contact: Eq. 20 (linear) or Eq. 16 (line)", ("linear", "line")

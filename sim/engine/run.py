@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from sim.engine import kernels as K
+from sim.engine.budget import check_budget
 from sim.engine.events import (
     force_window,
     self_contact,
@@ -42,6 +43,7 @@ from sim.engine.events import (
 from sim.engine.result import Events, SimResult
 from sim.engine.stability import choose_dt, contact_damping_ratio, step_limit
 from sim.engine.state import RodProps, Stepper, default_params, rod_props, straight_state
+from sim.engine.symptoms import StepMonitor
 from sim.errors import ConfigError, SimulationError
 from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
@@ -208,6 +210,7 @@ def simulate(
         max_time = 1.5 * (inj.target_length_m - l_start) / v + 0.5
     n_out = math.ceil(max_time * num.force_rate_hz) + 4
     _check_size(case, n, max_time)
+    check_budget(case, dt, n, max_time)  # h11: memory and run time before allocating
 
     props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
     p = build_params(case, dt, l_start)
@@ -217,6 +220,7 @@ def simulate(
     ip[K.IP_MODE] = K.MODE_INJECT
     ip[K.IP_CLAMP] = 1 if num.injector == "clamped" else 0
     stepper = Stepper(props, state, p, ip, seed=num.seed, n_out=n_out)
+    monitor = StepMonitor(case, stepper)  # h11: run-time symptoms of an unstable step
 
     snap_t: list[float] = []
     snap_l: list[float] = []
@@ -265,6 +269,7 @@ def simulate(
             length = l_start + v * stepper.t_s
             if status in (K.NON_FINITE, K.STRAIN):
                 raise _blow_up(case, stepper, status, length)
+            monitor.check(length)  # h11
             if status == K.OUTPUT_FULL:
                 reason = "max_time"
                 break
@@ -362,6 +367,7 @@ def simulate(
         "contact_stiffness_n_m2": case.contact_stiffness_n_m2,
         "contact_damping_n_s_m2": float(p[K.P_C]),
         "max_penetration_over_dr": float(stepper.acc[K.A_MAX_PEN]),
+        **monitor.metadata(),  # h11: what the run-time monitor saw
         "seed": num.seed,
         "imperfection_force_n": float(p[K.P_IMP_FORCE]),
         "imperfection_decay_s": num.imperfection_decay_s,

@@ -13,6 +13,19 @@ They are combined as dt_crit = 2 / sqrt(omega_ax^2 + omega_sh^2 + omega_c^2),
 then reduced for viscous terms (Kelvin-Voigt damping tau and the contact
 damping C): a damped explicit oscillator is stable for dt < 2 (sqrt(1 + z^2) -
 z) / omega where z = omega tau / 2 is its damping ratio.
+
+That stated limit is not the true one: the wall's friction moment on the
+cross-sections (whose rotary inertia is small) adds a mode it does not count,
+and results go wrong, without blowing up, well below it. Measured with
+benchmarks/measure_dt_bound.py (l_h, P_h, l_l against dt / dt_crit, seeds 0-2;
+README, "Validation"): at D = 12 mm (5 mm elements) results agree up to 0.65
+of dt_crit and drift from 0.70 (l_l 1.09-1.13 m against 1.00-1.07 m), are
+wrong at 0.76 (l_h 1.16-1.22 m against 0.84-0.87 m) and at 0.99 (l_h 1.4-1.6 m,
+no lock-up); at D = 6.6 mm they drift from 0.60-0.65; at D = 21.7 mm from
+0.85; with 2.5 mm elements at D = 12 mm from 0.76. `TRUE_FRACTION` = 0.55 is
+below every measured onset: a step above it (numerics.dt_s, or dt_safety) is
+refused. The run-time monitor (`sim.engine.symptoms`) watches for the
+symptoms besides.
 """
 
 from __future__ import annotations
@@ -21,7 +34,11 @@ import math
 from dataclasses import dataclass
 
 from sim.errors import ConfigError
-from sim.model import Case
+from sim.model import MAX_DT_SAFETY, Case
+
+TRUE_FRACTION = MAX_DT_SAFETY
+"""The fraction of the stated limit up to which results were measured to be
+right in every case tried (0.55; the model's numerics.dt_safety allows no more)."""
 
 
 @dataclass(frozen=True)
@@ -68,15 +85,18 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
 
 
 def choose_dt(case: Case, element_length_m: float | None = None) -> float:
-    """The time step: `numerics.dt_s` if set (refused beyond the limit), else the
-    limit times `numerics.dt_safety`."""
+    """The time step: `numerics.dt_s` if set (refused beyond TRUE_FRACTION of the
+    stated limit, where results were measured to go wrong), else the limit times
+    `numerics.dt_safety`."""
     lim = step_limit(case, element_length_m)
     dt = case.numerics.dt_s
     if dt is None:
-        return lim.dt_crit_s * case.numerics.dt_safety
-    if dt > lim.dt_crit_s:
+        return lim.dt_crit_s * min(case.numerics.dt_safety, TRUE_FRACTION)
+    bound = TRUE_FRACTION * lim.dt_crit_s
+    if dt > bound:
         raise ConfigError(
-            f"numerics.dt_s = {dt!r}: allowed range (0, {lim.dt_crit_s:.4g}] ({lim.describe()}; "
-            "leave it unset for the automatic step)"
+            f"numerics.dt_s = {dt!r}: allowed range (0, {bound:.4g}] ({TRUE_FRACTION:g} of the "
+            f"{lim.describe()}: above it results go silently wrong; leave it unset for the "
+            "automatic step)"
         )
     return dt

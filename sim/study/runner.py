@@ -18,7 +18,33 @@ from sim.study.spec import StudyCase, StudySpec
 
 
 def run_case(sc: StudyCase) -> dict[str, Any]:
-    """Simulate one case and compare it with the theory; a results row."""
+    """Simulate one case and compare it with the theory; a results row.
+
+    A case that fails, for whatever reason, gives a row with its "error" (one
+    line) instead of raising: one failing case never aborts a study."""
+    t0 = time.perf_counter()
+    try:
+        return _run_case(sc)
+    except Exception as exc:  # noqa: BLE001 - recorded in the row, the study goes on
+        return error_row(sc, exc, time.perf_counter() - t0)
+
+
+def error_row(sc: StudyCase, exc: BaseException, wall_time_s: float = 0.0) -> dict[str, Any]:
+    """The results row of a case that failed: its identity and the error, one line."""
+    import json
+
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    if not isinstance(exc, LockupError):
+        text = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+    case = sc.case
+    return {
+        "key": sc.key, "name": case.name, "seed": case.numerics.seed,
+        "params": json.dumps(sc.params, sort_keys=True, default=str),
+        "D_m": case.pipe.inner_diameter_m, "error": text or "failed", "wall_time_s": wall_time_s,
+    }  # fmt: skip
+
+
+def _run_case(sc: StudyCase) -> dict[str, Any]:
     import json
 
     from sim import __version__
@@ -135,8 +161,13 @@ def run_study(
             desc=spec.name,
             disable=not progress,
         )
+        by_future = dict(zip(futures, todo))
         for fut in as_completed(futures):
-            table.append(fut.result())
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker, a pickling error: one row
+                row = error_row(by_future[fut], exc)
+            table.append(row)
             bar.update()
         bar.close()
     return table

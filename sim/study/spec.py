@@ -32,13 +32,54 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel, ConfigDict, ValidationError
+
 from sim.errors import ConfigError
-from sim.model import Case
+from sim.model import Case, short_repr
 from sim.presets import PRESETS
 from sim.study.scaling import DIMENSIONLESS_KEYS, apply_dimensionless
 
 STOPS = ("helical", "lockup")
 _SPEC_KEYS = {"name", "description", "base", "seeds", "stop", "set", "grid", "case", "field"}
+
+
+Scalar = bool | int | float | str
+"""A value a spec may give a field: TOML's scalars (the data model checks the rest)."""
+
+
+class _SpecFile(BaseModel):
+    """The types of a spec file's keys, checked strictly (pydantic) before anything
+    else: `seeds = 5`, `grid = 5`, `case = [5]`, `base = 5` are refused in one line."""
+
+    model_config = ConfigDict(strict=True, extra="forbid")
+
+    name: str | None = None
+    description: str = ""
+    base: str = "paper-D12.0"
+    seeds: list[int] = [0]
+    stop: str = "helical"
+    set: dict[str, Scalar] = {}
+    grid: dict[str, list[Scalar]] = {}
+    case: list[dict[str, Scalar]] = []
+    field: str | None = None
+
+
+def _spec_error(where: object, exc: ValidationError, data: Any) -> ConfigError:
+    """The first problem of a ValidationError as one line: key, value, expected type."""
+    err = exc.errors()[0]
+    loc = ".".join(str(x) for x in err["loc"])
+    if err["type"] == "extra_forbidden":
+        return ConfigError(
+            f"{where}: {loc}: unknown key (allowed: {', '.join(sorted(_SPEC_KEYS))})"
+        )
+    value = err.get("input")
+    what = {
+        "list_type": "a list",
+        "dict_type": "a table",
+        "int_type": "an integer",
+        "string_type": "a string",
+    }.get(err["type"], err["msg"].lower().removeprefix("input should be "))
+    return ConfigError(f"{where}: {loc} = {short_repr(value)}: must be {what}")
 
 
 @dataclass(frozen=True)
@@ -101,6 +142,15 @@ def resolve(base: Case, params: dict[str, Any], name: str) -> Case:
     return apply_dimensionless(case, dimless) if dimless else case
 
 
+def _columns(data: dict[str, Any]) -> dict[str, list[Any]]:
+    """Every value each key takes in the grid and the [[case]] entries."""
+    out: dict[str, list[Any]] = {k: list(v) for k, v in data.get("grid", {}).items()}
+    for row in data.get("case", []):
+        for k, v in row.items():
+            out.setdefault(k, []).append(v)
+    return out
+
+
 def builtin_specs() -> dict[str, Path]:
     folder = resources.files("sim.study") / "specs"
     return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir() if str(p).endswith(".toml")}
@@ -113,12 +163,16 @@ def load_spec(name_or_path: str | Path, seeds: tuple[int, ...] | None = None) ->
     if str(name_or_path) in builtins and not path.exists():
         path = builtins[str(name_or_path)]
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(
             f"{name_or_path}: no such spec file or built-in study "
             f"(built-in: {', '.join(sorted(builtins))})"
         ) from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the spec ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start}); not a spec") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     return spec_from_dict(data, path, seeds)
@@ -128,11 +182,19 @@ def spec_from_dict(
     data: dict[str, Any], path: Path | None = None, seeds: tuple[int, ...] | None = None
 ) -> StudySpec:
     where = path or "<spec>"
-    for key in data:
-        if key not in _SPEC_KEYS:
-            raise ConfigError(
-                f"{where}: {key}: unknown key (allowed: {', '.join(sorted(_SPEC_KEYS))})"
-            )
+    try:
+        _SpecFile.model_validate(data)
+    except ValidationError as exc:
+        raise _spec_error(where, exc, data) from None
+    if seeds is not None:
+        bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, int)]
+        if bad:
+            raise ConfigError(f"--seeds {short_repr(bad[0])}: must be integers")
+    for key, values in {**data.get("set", {}), **_columns(data)}.items():
+        if key in DIMENSIONLESS_KEYS:
+            for v in values if isinstance(values, list) else [values]:
+                if isinstance(v, bool) or not isinstance(v, int | float):
+                    raise ConfigError(f"{where}: {key} = {short_repr(v)}: must be a number")
     base_name = data.get("base", "paper-D12.0")
     if base_name in PRESETS:
         base = PRESETS[base_name]
@@ -152,7 +214,7 @@ def spec_from_dict(
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{where}: grid.{key}: must be a non-empty list of values")
     seed_list = tuple(seeds) if seeds is not None else tuple(data.get("seeds", [0]))
-    if not seed_list or not all(isinstance(s, int) and s >= 0 for s in seed_list):
+    if not seed_list or not all(0 <= s < 2**64 for s in seed_list):
         raise ConfigError(
             f"{where}: seeds = {list(seed_list)!r}: a non-empty list of integers >= 0"
         )
