@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sim.errors import ConfigError
-from sim.model import FRAME_RATE_HZ, RIG_MAX_SPEED_M_S, Case, Section, choice, num
+from sim.model import FRAME_RATE_HZ, RIG_MAX_SPEED_M_S, Case, Section, choice, num, short_repr
 from sim.presets import DEFAULT
 
 
@@ -150,9 +150,24 @@ class LoadCellConfig(Section):
     )
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "calibration", tuple(tuple(float(v) for v in p) for p in self.calibration)
+        cal = self.calibration
+        ok = isinstance(cal, list | tuple) and all(
+            isinstance(p, list | tuple)
+            and all(isinstance(v, int | float) and not isinstance(v, bool) for v in p)
+            for p in cal
         )
+        if not ok:
+            raise ConfigError(
+                f"loadcell.calibration = {short_repr(cal)}: must be a list of "
+                "[counts, newtons] number pairs"
+            )
+        try:
+            points = tuple(tuple(float(v) for v in p) for p in cal)
+        except OverflowError:
+            raise ConfigError(
+                f"loadcell.calibration = {short_repr(cal)}: values must be finite numbers"
+            ) from None
+        object.__setattr__(self, "calibration", points)
         super().__post_init__()
         LoadCellCalibration(self.calibration)
         if self.force_limit_n > self.capacity_n:
@@ -228,6 +243,15 @@ class RigConfig:
     }
 
     def __post_init__(self) -> None:
+        # every section's fields are type- and range-checked by sim.model.Section
+        # (strict pydantic validators built from the annotations: new fields too)
+        for section, cls in {**self.SECTIONS, "case": Case}.items():
+            if not isinstance(getattr(self, section), cls):
+                raise ConfigError(
+                    f"{section} = {short_repr(getattr(self, section))}: must be a {cls.__name__}"
+                )
+        if not isinstance(self.name, str):
+            raise ConfigError(f"name = {short_repr(self.name)}: must be a string")
         if self.injection_speed_m_s > self.injector.max_speed_m_s:
             raise ConfigError(
                 f"case injection.speed_m_s = {self.injection_speed_m_s!r}: allowed range "
@@ -256,6 +280,8 @@ class RigConfig:
             node = data
             for p in parts[:-1]:
                 node = node.setdefault(p, {})
+                if not isinstance(node, dict):
+                    raise ConfigError(f"{key}: {p} is not a table (use section.field)")
             node[parts[-1]] = value
         return RigConfig.from_dict(data, source=self.source)
 
@@ -279,6 +305,8 @@ class RigConfig:
         cls, data: Mapping[str, Any], source: str = "<dict>", base: Path | None = None
     ) -> RigConfig:
         allowed = {"name", "case", *cls.SECTIONS}
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"{source}: must be a table of sections")
         for key in data:
             if key not in allowed:
                 raise ConfigError(
@@ -296,16 +324,20 @@ class RigConfig:
         elif case_data is None:
             case = DEFAULT
         else:
-            raise ConfigError(f"{source}: case = {case_data!r}: a [case] table or a file path")
-        return cls(name=str(data.get("name", "rig")), case=case, source=source, **kwargs)
+            raise ConfigError(
+                f"{source}: case = {short_repr(case_data)}: a [case] table or a file path"
+            )
+        return cls(name=data.get("name", "rig"), case=case, source=source, **kwargs)
 
     @classmethod
     def load(cls, path: str | Path) -> RigConfig:
         p = Path(path)
         try:
-            text_ = p.read_text()
+            text_ = p.read_text(encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"{p}: cannot read rig config ({exc.strerror})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{p}: not a UTF-8 text file (byte {exc.start})") from None
         try:
             data = tomllib.loads(text_)
         except tomllib.TOMLDecodeError as exc:

@@ -155,7 +155,10 @@ def _validate(obj: Any) -> None:
             if m["optional"]:
                 continue
             raise ConfigError(f"{name} is required: allowed range {_fmt_range(m)}")
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # an integer of hundreds of digits
+            v = math.inf if value > 0 else -math.inf
         too_low = v < m["lo"] or (m["lo_open"] and v == m["lo"])
         too_high = v > m["hi"] or (m["hi_open"] and v == m["hi"])
         if not math.isfinite(v) or too_low or too_high:
