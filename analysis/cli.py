@@ -7,6 +7,7 @@ so that `lockup --help` stays fast.
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -80,7 +81,7 @@ def run_review(args: argparse.Namespace) -> int:
         simulate=args.simulate,
         run=args.run,
         spawn=args.open,
-        progress=True,
+        progress=sys.stderr.isatty(),  # a bar only on a terminal: errors stay one line
     )
     print(review.table())
     print(how_to_open(review.path))
@@ -92,7 +93,7 @@ def run_review(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     from analysis.replay import has_display, how_to_open, replay
 
-    path = replay(args.recording, args.output, spawn=args.open, progress=True)
+    path = replay(args.recording, args.output, spawn=args.open, progress=sys.stderr.isatty())
     print(how_to_open(path))
     if args.open and not has_display():
         print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")

@@ -370,6 +370,7 @@ def replay(
     src = Path(recording)
     out = rrd_output(rrd_path, src.with_suffix(".rrd"), [src])
     with RecordingReader(src) as reader:
+        reader.verify()  # the data section's CRC: never replay a damaged file silently
         log = Rerun(out, "lockup-replay", replay_blueprint())
         t0 = reader.start_ns
         inj = reader.injector()

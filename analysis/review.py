@@ -290,6 +290,8 @@ def build_review(
         raise AnalysisError("give either a simulation (--sim) or --simulate, not both")
     src = Path(recording)
     out = rrd_output(rrd_path, src.with_name(src.stem + "-review.rrd"), [src, sim])
+    with RecordingReader(src) as check:
+        check.verify()  # the data section's CRC: never review a damaged file silently
     a = pl.analyse(src, case=case, run=run, keep_profiles=True)
     span = a.run
     t0 = span.inject_ns

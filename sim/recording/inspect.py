@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.errors import RecordingError
 from sim.recording import channels as ch
 from sim.recording.reader import RecordingReader
 
@@ -124,6 +125,14 @@ def inspect(path: str | os.PathLike[str]) -> InspectReport:
         for spec, _, message in r.raw_messages(
             ("injector", "frames", "rod", "events"), time_order=False
         ):
+            try:
+                spec.message_type.FromString(message.data)
+            except Exception:
+                raise RecordingError(
+                    f"{p}: message {message.sequence} on {spec.topic} at t_ns = "
+                    f"{message.log_time} does not decode as {spec.schema_name}; "
+                    f"run `lockup recover {p}` to keep the rest"
+                ) from None
             times[spec.key].append(message.log_time)
             if spec.key == "frames":
                 seqs["frames"].append(message.sequence)

@@ -82,7 +82,9 @@ def data_section_crc(fh: Any, footer: FooterInfo) -> tuple[int, int] | None:
     if len(raw) != DATA_END_RECORD_SIZE:
         return None
     opcode, length, stored = struct.unpack("<BQI", raw)
-    if opcode != _DATA_END_OPCODE or length != 4 or stored == 0:
+    if opcode != _DATA_END_OPCODE or length != 4:
+        return (-1, 0)  # the summary does not follow a DataEnd record: damaged
+    if stored == 0:
         return None
     fh.seek(0)
     crc, left = 0, at
@@ -193,6 +195,11 @@ class RecordingReader:
         """Check the CRC of the whole data section (every chunk, index and record
         before the summary); RecordingError when it does not match."""
         crcs = data_section_crc(self._file, self._footer)
+        if crcs is not None and crcs[0] < 0:
+            raise RecordingError(
+                f"{self.path}: corrupt data section (no DataEnd record before the summary); "
+                + _recover_hint(self.path)
+            )
         if crcs is not None and crcs[0] != crcs[1]:
             raise RecordingError(
                 f"{self.path}: corrupt data section (CRC {crcs[1]:#010x}, the file says "
