@@ -507,6 +507,7 @@ def replay(
     src = Path(recording)
     out = rrd_output(rrd_path, src.with_suffix(".rrd"), [src])
     with RecordingReader(src) as reader:
+        reader.verify()  # the data section's CRC: never replay a damaged file silently
         case_record = reader.metadata.get("case", {})
         d_pipe = _number(case_record, "pipe.inner_diameter_m")
         snaps = list(reader.rods())

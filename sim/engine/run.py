@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from sim.engine import kernels as K
+from sim.engine.budget import check_budget
 from sim.engine.events import (
     force_window,
     self_contact,
@@ -51,6 +52,7 @@ from sim.engine.state import (
     rod_props,
     straight_state,
 )
+from sim.engine.symptoms import StepMonitor
 from sim.errors import ConfigError, SimulationError
 from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
@@ -254,6 +256,7 @@ class Injection:
         self.max_time = default_max_time_s(case) if max_time_s is None else max_time_s
         n_out = math.ceil(self.max_time * num.force_rate_hz) + 4
         _check_size(case, n, self.max_time)
+        check_budget(case, self.dt, n, self.max_time)  # memory and run time, before allocating
         props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
         p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
         self.params = p
@@ -284,6 +287,7 @@ class Injection:
         self.phases: list[tuple[int, float]] = []  # (first force sample, speed)
         self.inject_samples = 0  # force samples taken at positive speed, from the start
         self.full = False  # the output arrays or max_time are exhausted
+        self.monitor = StepMonitor(case, self.stepper)  # symptoms of an unstable step
 
     # --- state -------------------------------------------------------------
     @property
@@ -378,6 +382,7 @@ class Injection:
         self.element_steps += steps * (self.n - i_before)
         if status in (K.NON_FINITE, K.STRAIN):
             raise _blow_up(self.case, st, status, self.length)
+        self.monitor.check(self.length)
         if status == K.SELF_LIST_FULL:
             raise SimulationError(
                 f"self-contact list full at t = {st.t_s:.4f} s (injected length "
@@ -483,6 +488,7 @@ class Injection:
             "contact_stiffness_n_m2": self.case.contact_stiffness_n_m2,
             "contact_damping_n_s_m2": p.c_wall,
             "max_penetration_over_dr": float(cnt.max_pen[0]),
+            **self.monitor.metadata(),  # what the run-time monitor saw
             "self_contact_model": (
                 "capsule-capsule penalty with damping and Coulomb friction"
                 if p.self_on
