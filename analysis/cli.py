@@ -40,7 +40,13 @@ def register(subparsers: Any) -> None:
         "--simulate", action="store_true", help="simulate the recording's case and compare"
     )
     p.add_argument("-o", "--output", metavar="FILE.rrd", help="default: RECORDING-review.rrd")
-    p.add_argument("--run", type=int, default=0, help="which injection run (from 0)")
+    p.add_argument(
+        "--run",
+        type=int,
+        metavar="N",
+        help="which injection run, by its number in the recording as the table prints it "
+        "(the rig counts from 1; default: the first)",
+    )
     p.add_argument("--open", action="store_true", help="open the rerun viewer (needs a display)")
     p.set_defaults(handler=run_review)
 
@@ -78,7 +84,7 @@ def run_review(args: argparse.Namespace) -> int:
         args.output,
         sim=args.sim,
         simulate=args.simulate,
-        run=args.run,
+        run=run_position(args.recording, args.run),
         spawn=args.open,
         progress=True,
     )
@@ -87,6 +93,24 @@ def run_review(args: argparse.Namespace) -> int:
     if args.open and not has_display():
         print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")
     return 0
+
+
+def run_position(recording: str, number: int | None) -> int:
+    """The position (from 0) of the injection run numbered `number` in the recording
+    (the number its events carry and the table prints); the first when None."""
+    if number is None:
+        return 0
+    from analysis.errors import AnalysisError
+    from analysis.pipeline import list_runs, open_recording
+
+    with open_recording(recording) as reader:
+        numbers = [r.index for r in list_runs(reader)]
+    if number not in numbers:
+        raise AnalysisError(
+            f"--run {number}: {recording} holds run{'s' if len(numbers) > 1 else ''} "
+            + ", ".join(str(n) for n in numbers)
+        )
+    return numbers.index(number)
 
 
 def run_replay(args: argparse.Namespace) -> int:

@@ -1,17 +1,19 @@
 """The analysis package's errors (one-line messages, printed by the CLI).
 
 LockupError (sim.errors)
-+-- AnalysisError        an analysis cannot be carried out on the data given
++-- AnalysisError        an analysis cannot be carried out on the data given (exit 2)
     +-- CalibrationError the background does not show what the camera calibration needs
 """
 
 from __future__ import annotations
 
-from sim.errors import LockupError
+from sim.errors import EXIT_USAGE, LockupError
 
 
 class AnalysisError(LockupError):
     """An analysis cannot be carried out on the data given."""
+
+    exit_code = EXIT_USAGE
 
 
 class CalibrationError(AnalysisError):

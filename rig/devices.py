@@ -19,6 +19,7 @@ from rig.config import RigConfig
 from rig.daq import DaqLoadCell
 from rig.errors import DeviceError
 from rig.grbl import GrblDriver, GrblInjector
+from sim.errors import EXIT_USAGE
 
 
 @dataclass
@@ -77,7 +78,9 @@ class RigDevices:
 
 def _open_serial(port: str, baud: int, what: str, key: str) -> serial.SerialBase:
     if not port:
-        raise DeviceError(f"{key} is not set: name the {what}'s serial port in rig.toml")
+        raise DeviceError(  # a missing config value: a usage error, exit 2
+            f"{key} is not set: name the {what}'s serial port in rig.toml", exit_code=EXIT_USAGE
+        )
     try:
         return serial.serial_for_url(port, baudrate=baud, timeout=0.02)
     except (serial.SerialException, OSError, ValueError) as exc:

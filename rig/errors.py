@@ -1,4 +1,5 @@
-"""The rig's exception tree (every one a `LockupError`: the CLI prints it as one line).
+"""The rig's exception tree (every one a `LockupError`: the CLI prints it as one line and
+exits 1, the work failed; an invalid rig.toml is a `sim.errors.ConfigError`, exit 2).
 
 RigError                 base of everything the rig raises
 +-- DeviceError          a device answered wrongly, or not at all

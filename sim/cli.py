@@ -6,18 +6,22 @@ them, so `sim` never imports `rig` or `analysis`. Handlers import their heavy
 dependencies lazily so that `lockup --help` stays fast.
 
 Any `LockupError` (bad input, unreadable file, a stopped run) is printed as one
-line and exits with status 2.
+line on stderr; the exit status says which kind (`sim.errors.exit_code_for`): 0
+success, 1 the work failed, 2 usage error or invalid input, 130 interrupted
+(Ctrl-C or SIGTERM), 141 the output's reader went away.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 from typing import Any
 
-from sim.errors import LockupError
+from sim.errors import EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, exit_code_for
 
 # The subcommand modules of `sim`; each has `add_parser(subparsers)`.
 _SIM_COMMANDS = (
@@ -51,22 +55,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(argv)  # a usage error exits 2 here (argparse)
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if in_main else None  # as Ctrl-C
     try:
         rc = args.handler(args)
-    except LockupError as exc:
-        print(f"lockup {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"lockup {args.command}: interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # the reader went away (`lockup inspect ... | head`)
-        import os
+    except BaseException as exc:
+        code = exit_code_for(exc)
+        if code is None:
+            raise  # a bug: show its traceback
+        if code == EXIT_BROKEN_PIPE:  # the reader went away (`lockup inspect ... | head`)
+            import os
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return code
+        what = "interrupted" if code == EXIT_INTERRUPTED else f"error: {exc}"
+        print(f"lockup {args.command}: " + what.replace("\n", " "), file=sys.stderr)
+        return code
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous or signal.SIG_DFL)
     return int(rc or 0)
 
 

@@ -58,3 +58,108 @@ def test_errors_are_one_line(args, message):
     assert r.returncode == 2
     assert message in r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+# -- exit status: 0 success, 1 the work failed, 2 usage or invalid input, 130 interrupted --
+
+
+def test_exit_code_per_kind_of_error():
+    import errno
+
+    from analysis.errors import AnalysisError, CalibrationError
+    from rig.errors import GrblAlarm, LinkLost, SafetyStop
+    from sim.errors import ConfigError, RecordingError, SimulationError, exit_code_for
+
+    assert exit_code_for(ConfigError("x")) == 2
+    assert exit_code_for(RecordingError("corrupt file")) == 2
+    assert exit_code_for(RecordingError("unreadable mid-way", exit_code=1)) == 1
+    assert exit_code_for(AnalysisError("x")) == 2 and exit_code_for(CalibrationError("x")) == 2
+    assert exit_code_for(SimulationError("blow-up")) == 1
+    assert exit_code_for(SafetyStop("force limit")) == 1
+    assert exit_code_for(LinkLost("x")) == 1 and exit_code_for(GrblAlarm(1)) == 1
+    assert exit_code_for(KeyboardInterrupt()) == 130
+    assert exit_code_for(FileNotFoundError("x")) == 2 and exit_code_for(PermissionError()) == 2
+    assert exit_code_for(OSError(errno.ENOSPC, "No space left on device")) == 1
+    assert exit_code_for(ValueError("a bug")) is None  # its traceback is shown
+
+
+@pytest.fixture
+def one_command(monkeypatch):
+    """`lockup boom`: a command whose handler does what the test says."""
+    import argparse
+
+    import sim.cli
+
+    def use(handler):
+        def parser():
+            p = argparse.ArgumentParser(prog="lockup")
+            sub = p.add_subparsers(dest="command", required=True)
+            sub.add_parser("boom").set_defaults(handler=handler)
+            return p
+
+        monkeypatch.setattr(sim.cli, "build_parser", parser)
+
+    return use
+
+
+def _raise(exc):
+    def handler(args):
+        raise exc
+
+    return handler
+
+
+def test_main_maps_errors_to_distinct_codes_in_one_line(one_command, capsys):
+    from rig.errors import SafetyStop
+    from sim.errors import ConfigError, SimulationError
+
+    for exc, code in [
+        (ConfigError("rod.diameter_m = 0: allowed range (0, 0.1]"), 2),
+        (SimulationError("blow-up at t = 1 s:\nlower numerics.dt_safety"), 1),
+        (SafetyStop("force 5 N beyond loadcell.force_limit_n = 4 N"), 1),
+        (FileExistsError("out.mcap exists"), 2),
+        (KeyboardInterrupt(), 130),
+    ]:
+        one_command(_raise(exc))
+        assert main(["boom"]) == code, exc
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("lockup boom: "), err
+    one_command(lambda args: 0)
+    assert main(["boom"]) == 0
+    with pytest.raises(SystemExit) as usage:
+        main(["boom", "--no-such-option"])
+    assert usage.value.code == 2
+
+
+def test_sigterm_is_an_interruption(one_command, capsys):
+    import os
+    import signal
+    import threading
+
+    def handler(args):
+        os.kill(os.getpid(), signal.SIGTERM)
+        threading.Event().wait(10)  # the signal interrupts this wait
+        return 0
+
+    one_command(handler)
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["boom"]) == 130
+    assert capsys.readouterr().err == "lockup boom: interrupted\n"
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
+def test_review_run_is_the_number_the_table_prints(tmp_path):
+    from test_pipeline import make_recording
+
+    from analysis.cli import run_position
+    from analysis.pipeline import analyse
+
+    path = tmp_path / "two.mcap"
+    make_recording(path, view=None, shapes=False, runs=2, l_end_m=0.3)
+    assert run_position(str(path), None) == 0
+    for number in (0, 1):
+        title = analyse(path, run=run_position(str(path), number), video=False).title()
+        assert f": run {number} (" in title
+    r = run("review", str(path), "--run", "7", "-o", str(tmp_path / "x.rrd"))
+    assert r.returncode == 2 and "--run 7" in r.stderr and "runs 0, 1" in r.stderr
+    assert r.stderr.count("\n") == 1
