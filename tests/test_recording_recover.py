@@ -55,7 +55,7 @@ def test_sigkill_then_recover_keeps_all_but_last_250_ms(tmp_path):
         line = proc.stdout.readline()
         assert line, "writer did not start"
         deadline = time.monotonic() + 60
-        while int(line.split()[0]) < 2500:  # ~2.5 s of recording
+        while int(line.split()[0]) < 1000:  # ~1 s of recording (10 flushes)
             assert time.monotonic() < deadline
             line = proc.stdout.readline()
         os.kill(proc.pid, signal.SIGKILL)

@@ -234,7 +234,9 @@ def test_faults_stop_the_motors_and_close_the_recording(emulated, tmp_path, faul
         {
             "protocol.runs": 1,
             "case.injection.target_length_m": 1.0,
-            "loadcell.stall_timeout_s": 0.2,
+            # short only where the stall is the fault: elsewhere a loaded CPU's pause
+            # must not turn into a stall that wins the race with the injected fault
+            "loadcell.stall_timeout_s": 0.2 if fault == "stall_daq" else 1.0,
         },
         speedup=2.0,
     )
