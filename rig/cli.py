@@ -5,8 +5,15 @@
 
 `--emulated` runs either against the emulated devices (GRBL and DAQ emulators
 on ptys, the closed-form force of Eqs. 6-9) instead of hardware; `--virtual`
-against the same emulators driven by the simulator (rig/virtual.py). Devices
-are built by a factory chosen by name (`DEVICE_FACTORIES`).
+against the same emulators driven by the simulator (rig/virtual.py). Each
+device can also choose on its own, in rig.toml (`device = "real"` in
+[injector], [loadcell], [camera]) or on the command line:
+
+    lockup rig run --devices injector=real,loadcell=emulated,camera=emulated
+
+(the real GRBL board with an emulated load cell and camera). Uniform choices
+are built by a factory chosen by name (`DEVICE_FACTORIES`), mixed ones by
+`rig.emulators.rig.open_chosen_devices`.
 
     lockup demo                               the D = 12 mm test on the virtual rig, reviewed
 """
@@ -20,6 +27,7 @@ from typing import Any
 from rig.clock import Clock
 from rig.config import RigConfig
 from rig.devices import DeviceFactory, RigDevices
+from rig.errors import DeviceError
 
 
 def _emulated(config: RigConfig, clock: Clock) -> RigDevices:
@@ -42,11 +50,56 @@ def _virtual(config: RigConfig, clock: Clock) -> RigDevices:
     return open_virtual_devices(config, clock)
 
 
+def _mixed(config: RigConfig, clock: Clock) -> RigDevices:
+    from rig.emulators.rig import open_chosen_devices
+
+    return open_chosen_devices(config, clock, camera_size_px=(320, 64))
+
+
 DEVICE_FACTORIES: dict[str, DeviceFactory] = {
     "rig": _real,
     "emulated": _emulated,
     "virtual": _virtual,
+    "mixed": _mixed,
 }
+DEVICES = ("injector", "loadcell", "camera")
+
+
+def parse_devices(text: str) -> dict[str, str]:
+    """`--devices`: one kind for all (rig/real, emulated, virtual) or
+    `injector=real,loadcell=emulated,camera=virtual` (devices not named keep rig.toml's)."""
+    from rig.config import DEVICE_KINDS
+    from sim.errors import ConfigError
+
+    kinds = {"rig": "real", **{k: k for k in DEVICE_KINDS}}
+    if text in kinds:
+        return dict.fromkeys(DEVICES, kinds[text])
+    out: dict[str, str] = {}
+    for part in text.split(","):
+        name, eq, kind = part.strip().partition("=")
+        if not eq or name not in DEVICES or kind not in DEVICE_KINDS:
+            raise ConfigError(
+                f"--devices {text!r}: give rig, emulated or virtual, or DEVICE=KIND pairs "
+                f"separated by commas (DEVICE: {', '.join(DEVICES)}; KIND: "
+                f"{', '.join(DEVICE_KINDS)})"
+            )
+        out[name] = kind
+    return out
+
+
+def _factory(config: RigConfig) -> DeviceFactory:
+    kinds = config.devices
+    if not config.camera.enabled:
+        kinds.pop("camera")
+    values = set(kinds.values())
+    if values == {"real"}:
+        return DEVICE_FACTORIES["rig"]
+    if values == {"emulated"}:
+        return DEVICE_FACTORIES["emulated"]
+    simulated = kinds["loadcell"] == "virtual" and kinds.get("camera", "virtual") == "virtual"
+    if kinds["injector"] != "real" and simulated:
+        return DEVICE_FACTORIES["virtual"]
+    return DEVICE_FACTORIES["mixed"]
 
 
 def register(subparsers: Any) -> None:
@@ -74,9 +127,11 @@ def register(subparsers: Any) -> None:
         )
         q.add_argument(
             "--devices",
-            choices=sorted(DEVICE_FACTORIES),
-            default="rig",
-            help="which devices: the real rig (default) or emulated ones",
+            default=None,
+            metavar="KIND|DEVICE=KIND,..",
+            help="rig (all real), emulated or virtual; or per device, e.g. "
+            "injector=real,loadcell=emulated,camera=emulated (default: rig.toml's choice, "
+            "all real unless it says otherwise)",
         )
         q.add_argument(
             "--emulated", action="store_const", const="emulated", dest="devices",
@@ -145,15 +200,21 @@ def _config(args: argparse.Namespace) -> RigConfig:
     overrides = parse_set_options(args.set)
     if getattr(args, "runs", None) is not None:
         overrides["protocol.runs"] = args.runs
+    if args.devices is not None:
+        overrides |= {f"{d}.device": k for d, k in parse_devices(args.devices).items()}
     return config.with_overrides(overrides) if overrides else config
 
 
-def _clock(args: argparse.Namespace) -> Clock:
+def _clock(args: argparse.Namespace, config: RigConfig) -> Clock:
     from sim.errors import ConfigError
 
-    if args.speedup != 1.0 and args.devices == "rig":
+    real = [d for d, k in config.devices.items() if k == "real"]
+    if not config.camera.enabled and "camera" in real:
+        real.remove("camera")
+    if args.speedup != 1.0 and real:
         raise ConfigError(
-            f"--speedup {args.speedup:g}: real hardware runs at 1 (use --emulated or --virtual)"
+            f"--speedup {args.speedup:g}: real hardware runs at 1 ({', '.join(real)} real; "
+            f"use --emulated or --virtual)"
         )
     return Clock(speedup=args.speedup)
 
@@ -162,8 +223,8 @@ def run(args: argparse.Namespace) -> int:
     from rig.protocol import ConsoleOperator, run_test
 
     config = _config(args)
-    clock = _clock(args)
-    devices = DEVICE_FACTORIES[args.devices](config, clock)
+    clock = _clock(args, config)
+    devices = _factory(config)(config, clock)
     try:
         result = run_test(config, devices, ConsoleOperator(assume_yes=args.yes), args.output)
     finally:
@@ -198,13 +259,13 @@ def check(args: argparse.Namespace) -> int:
     from rig.camera import FrameDropDetector
 
     config = _config(args)
-    clock = _clock(args)
-    if args.devices == "rig":
+    clock = _clock(args, config)
+    if "real" in (config.injector.device, config.loadcell.device):
         ports = list(serial.tools.list_ports.comports())
         print("serial ports found:" if ports else "serial ports found: none")
         for p in ports:
             print(f"  {p.device}: {p.description}")
-    devices = DEVICE_FACTORIES[args.devices](config, clock)
+    devices = _factory(config)(config, clock)
     try:
         for name, info in devices.describe().items():
             print(f"{name}:")
@@ -214,6 +275,11 @@ def check(args: argparse.Namespace) -> int:
         st = devices.injector.status()
         print(f"  injector    state {st.state}, MPos {st.mpos_mm}, round trip "
               f"{st.round_trip_ns * 1e-6:.2f} ms")  # fmt: skip
+        if st.state.startswith(("Alarm", "Hold", "Door")):
+            raise DeviceError(
+                f"injector controller in state {st.state}: it will not move "
+                f"(home with $H, or unlock with $X once the rig is safe)"
+            )
         batches: list[Any] = []
         devices.loadcell.start(batches.append)
         drops = FrameDropDetector(config.camera.fps)

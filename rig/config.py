@@ -42,12 +42,27 @@ def text(default: str, doc: str) -> Any:
     return field(default=default, metadata={"doc": doc})
 
 
+DEVICE_KINDS = ("real", "emulated", "virtual")
+"""Each device is real hardware, emulated (on a pty: closed-form force, synthetic frames),
+or virtual (emulated, driven by the simulator)."""
+
+
+def device_choice(what: str) -> Any:
+    return choice(
+        "real",
+        f"{what}: real (the hardware), emulated (the project's emulator on a pty, closed-form "
+        "physics) or virtual (the emulator driven by the simulator)",
+        DEVICE_KINDS,
+    )
+
+
 @dataclass(frozen=True)
 class InjectorConfig(Section):
     """The GRBL 1.1 controller that drives the slave and the master injector."""
 
     SECTION: ClassVar[str] = "injector"
 
+    device: str = device_choice("the GRBL board")
     port: str = text("", "serial port of the GRBL board, e.g. /dev/ttyACM0")
     baud: int = num(115200, "GRBL's serial rate (115200 for stock GRBL 1.1)", lo=1200, hi=4e6)
     mode: str = choice(
@@ -81,7 +96,7 @@ class InjectorConfig(Section):
         hi=0.1,
     )
     stream_segment_m: float = num(
-        0.0025, "length of each streamed G1 segment of an injection", lo=1e-4, hi=0.05
+        0.00125, "length of each streamed G1 segment of an injection", lo=1e-4, hi=0.05
     )
     status_rate_hz: float = num(100.0, "status polling rate ('?')", lo=1, hi=200)
     response_timeout_s: float = num(2.0, "longest wait for ok/error or a status report", lo=0.01)
@@ -165,6 +180,7 @@ class LoadCellConfig(Section):
 
     SECTION: ClassVar[str] = "loadcell"
 
+    device: str = device_choice("the load cell's DAQ")
     port: str = text("", "serial port of the DAQ board, e.g. /dev/ttyUSB0")
     baud: int = num(230400, "DAQ serial rate (115200 is 95 % full at 1 kHz)", lo=1200, hi=1e7)
     rate_hz: float = num(1000.0, "expected sample rate (checked in the handshake)", lo=1, hi=1e5)
@@ -204,6 +220,7 @@ class CameraConfig(Section):
 
     SECTION: ClassVar[str] = "camera"
 
+    device: str = device_choice("the camera")
     source: str = text("0", "OpenCV source: a device index, a URL or a video file")
     enabled: bool = field(default=True, metadata={"doc": "record video"})
     width_px: int = num(640, "requested frame width", lo=16, hi=8192)
@@ -265,6 +282,11 @@ class RigConfig:
                 f"protocol.withdraw_speed_m_s = {self.protocol.withdraw_speed_m_s!r}: allowed "
                 f"range (0, injector.max_speed_m_s = {self.injector.max_speed_m_s!r}]"
             )
+
+    @property
+    def devices(self) -> dict[str, str]:
+        """Which device is real, emulated or virtual: {"injector": .., "loadcell": .., "camera": ..}."""
+        return {s: getattr(self, s).device for s in ("injector", "loadcell", "camera")}
 
     @property
     def injection_speed_m_s(self) -> float:

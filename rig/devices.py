@@ -1,8 +1,12 @@
 """The set of devices a test runs on, and how it is built from the configuration.
 
-`open_devices(config, clock)` opens the real hardware named in rig.toml. The
-emulated rig (`rig.emulators.rig.open_emulated_devices`) and the virtual rig
-build the same `RigDevices` from emulators instead: the protocol cannot tell.
+`open_devices(config, clock)` opens what rig.toml chooses: the real hardware
+it names, or per device (`device = "real" | "emulated" | "virtual"` in the
+injector, loadcell and camera sections) the project's emulator with
+closed-form physics or driven by the simulator
+(`rig.emulators.rig.open_chosen_devices`). The emulated rig
+(`open_emulated_devices`) and the virtual rig build the same `RigDevices`
+from emulators: the protocol cannot tell.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ class RigDevices:
     camera: Camera | None
     source: str = "rig"  # the recording's run.source: "rig" | "emulated" | "virtual-rig"
     closers: list[Callable[[], None]] = field(default_factory=list)
+    kinds: dict[str, str] = field(default_factory=dict)  # device -> real | emulated | virtual
 
     def describe(self) -> dict[str, dict[str, str]]:
         """What `lockup rig check` prints and the recording stores."""
@@ -75,7 +80,7 @@ class RigDevices:
                 close()
 
 
-def _open_serial(port: str, baud: int, what: str, key: str) -> serial.SerialBase:
+def open_serial(port: str, baud: int, what: str, key: str) -> serial.SerialBase:
     if not port:
         raise DeviceError(f"{key} is not set: name the {what}'s serial port in rig.toml")
     try:
@@ -116,28 +121,30 @@ def connect(
     return devices
 
 
+def open_camera(config: RigConfig, clock: Clock) -> Camera:
+    """The real camera named by camera.source (opened by `connect`)."""
+    cam = config.camera
+    return OpenCvCamera(
+        cam.source, clock, width_px=cam.width_px, height_px=cam.height_px, fps=cam.fps
+    )
+
+
 def open_devices(config: RigConfig, clock: Clock) -> RigDevices:
-    """The real rig: the ports and the camera source named in rig.toml."""
-    inj = _open_serial(config.injector.port, config.injector.baud, "GRBL board", "injector.port")
+    """The devices rig.toml chooses: each of injector, loadcell and camera real, emulated or
+    virtual (`device` in its section; all real by default)."""
+    if any(k != "real" for k in config.devices.values()):
+        from rig.emulators.rig import open_chosen_devices
+
+        return open_chosen_devices(config, clock)
+    inj = open_serial(config.injector.port, config.injector.baud, "GRBL board", "injector.port")
     try:
-        daq = _open_serial(
+        daq = open_serial(
             config.loadcell.port, config.loadcell.baud, "load cell DAQ", "loadcell.port"
         )
     except DeviceError:
         inj.close()
         raise
-    cam_cfg = config.camera
-    camera = (
-        OpenCvCamera(
-            cam_cfg.source,
-            clock,
-            width_px=cam_cfg.width_px,
-            height_px=cam_cfg.height_px,
-            fps=cam_cfg.fps,
-        )
-        if cam_cfg.enabled
-        else None
-    )
+    camera = open_camera(config, clock) if config.camera.enabled else None
     return connect(config, clock, inj, daq, camera, "rig")
 
 

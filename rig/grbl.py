@@ -36,6 +36,7 @@ has no host watchdog, so whatever sits in its planner runs on if the host dies.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import queue
@@ -487,6 +488,15 @@ class GrblInjector:
         feed = speed_m_s * 60e3 * math.sqrt(2)
         return f"G91 G21 G1 {c.slave_axis}{mm:.4f} {c.master_axis}{mm:.4f} F{feed:.3f}"
 
+    def segment_line(self, delta_m: float, speed_m_s: float) -> str:
+        """`move_line` without spaces, to 1 um: a streamed segment (more fit GRBL's buffer)."""
+        c = self.config
+        mm = delta_m * 1e3
+        if c.mode == "ganged":
+            return f"G91G1{c.master_axis}{mm:.3f}F{speed_m_s * 60e3:.1f}"
+        feed = speed_m_s * 60e3 * math.sqrt(2)
+        return f"G91G1{c.slave_axis}{mm:.3f}{c.master_axis}{mm:.3f}F{feed:.1f}"
+
     def move(self, delta_m: float, speed_m_s: float) -> None:
         """One G1 for the whole move (short moves; long ones: `stream_move`)."""
         self.driver.send(self.move_line(delta_m, speed_m_s))
@@ -556,20 +566,25 @@ class GrblInjector:
 class MotionStream:
     """A relative move of both injectors streamed as short G1 segments.
 
-    GRBL keeps running whatever its planner holds, so the motion the controller
-    holds beyond the last reported position is kept at most
-    `injector.stream_window_m`: that is all the rod can move if the host dies.
-    Collinear segments at one feed join at full speed in GRBL's planner, which
-    only has to be able to stop at the end of what it holds: the window must
-    exceed the stopping distance v^2 / 2a (checked in the configuration), or
-    the planner slows down.
+    GRBL keeps running whatever its planner holds, so the motion sent beyond
+    the last reported position is kept at most `injector.stream_window_m`:
+    that is all the rod can move if the host dies. Collinear segments at one
+    feed join at full speed in GRBL's planner, which only has to be able to
+    stop at the end of what it holds: the window must exceed the stopping
+    distance v^2 / 2a (checked in the configuration), or the planner slows.
+
+    Lines go out by GRBL's character-counting protocol: as many as fit in its
+    128-byte receive buffer are on their way at once, each `ok` frees its
+    line's bytes, so the round trip of one `ok` (10-30 ms on a loaded host
+    running grbl-sim) does not starve the planner.
 
     At a clock speed-up (emulated devices only) the host could not send the
     lines fast enough: segments then grow so at most `MAX_LINES_PER_REAL_S`
     go out per real second, and the window with them.
     """
 
-    MAX_LINES_PER_REAL_S = 150.0
+    MAX_LINES_PER_REAL_S = 200.0
+    RX_BUFFER_BYTES = 127  # GRBL 1.1's serial receive buffer (128) less one
 
     def __init__(self, injector: GrblInjector, delta_m: float, speed_m_s: float) -> None:
         self.injector = injector
@@ -586,9 +601,10 @@ class MotionStream:
         self.done_mm = 0.0  # along the move, last reported
         self.segments = 0
         self.error: RigError | None = None
-        self.finished = threading.Event()
+        self.finished = threading.Event()  # every segment sent and answered (or stopped)
         self._cancel = threading.Event()
         self._start_mm = 0.0
+        self._in_flight: collections.deque[int] = collections.deque()  # bytes of unanswered lines
         self._thread = threading.Thread(target=self._loop, name="grbl-stream", daemon=True)
 
     @property
@@ -620,32 +636,82 @@ class MotionStream:
         pos = st.axis_mm(self.injector.config.master_axis)
         return (pos - self._start_mm) * self.direction
 
+    def _segment(self) -> tuple[str, float] | None:
+        """The next segment's line and length (mm), or None when all is sent."""
+        left = self.total_mm - self.sent_mm
+        if left <= 1e-9:
+            return None
+        step = min(self.segment_mm, left)
+        if left - step < 0.25 * self.segment_mm:
+            step = left  # no sliver of a last segment
+        # Between rounded cumulative targets: the segments add up to the move exactly.
+        delta = round(self.sent_mm + step, 3) - round(self.sent_mm, 3)
+        return self.injector.segment_line(self.direction * delta * 1e-3, self.speed_m_s), step
+
+    def _answer(self, reply: str, line_hint: str) -> None:
+        drv = self.driver
+        if reply == "ok":
+            if self._in_flight:
+                self._in_flight.popleft()
+            return
+        if reply == _RESET:
+            raise DeviceError("injector controller: streamed segments discarded by a reset")
+        if reply == _HALT:
+            drv._raise_if_failed()
+            return
+        if reply.startswith("error:"):
+            code = int(reply[6:])
+            if code == 9 and drv.alarm is not None:
+                raise drv.alarm
+            raise GrblCommandError(code, line_hint)
+
     def _loop(self) -> None:
-        drv, inj = self.driver, self.injector
-        poll_s = 0.5 / max(inj.config.status_rate_hz, 1.0)
+        drv = self.driver
+        poll_s = 0.5 / max(self.injector.config.status_rate_hz, 1.0)
+        deadline_s = drv.response_timeout_s
         try:
-            st = drv.status
-            seq = drv.status_seq
-            while not self._cancel.is_set() and self.sent_mm < self.total_mm - 1e-9:
-                if st is not None:
-                    self.done_mm = max(self.done_mm, self._progress(st))
-                left = self.total_mm - self.sent_mm
-                step = min(self.segment_mm, left)
-                if left - step < 0.25 * self.segment_mm:
-                    step = left  # no sliver of a last segment
-                if self.sent_mm + step - self.done_mm <= self.window_mm + 1e-9:
-                    # Segments between rounded cumulative targets: their sum is the move.
-                    delta = round(self.sent_mm + step, 4) - round(self.sent_mm, 4)
-                    if self._cancel.is_set():
-                        break
-                    drv.send(inj.move_line(self.direction * delta * 1e-3, self.speed_m_s))
-                    self.sent_mm += step
-                    self.segments += 1
-                    continue
-                # The window is full: wait for a newer position (the poller's or our own).
-                newer = drv.wait_status(seq, poll_s)
-                st = newer if newer is not None else drv.query_status()
-                seq = drv.status_seq
+            with drv._command_lock:
+                drv._wait_ready(time.monotonic() + deadline_s, "to stream a move")
+                while not drv._responses.empty():
+                    drv._responses.get_nowait()
+                seq, last_news = drv.status_seq, time.monotonic()
+                last_answer = last_news
+                nxt = self._segment()
+                while not self._cancel.is_set() and (nxt is not None or self._in_flight):
+                    drv._raise_if_failed()
+                    st = drv.status
+                    if st is not None:
+                        self.done_mm = max(self.done_mm, self._progress(st))
+                    if nxt is not None:
+                        line, step = nxt
+                        room = self.RX_BUFFER_BYTES - sum(self._in_flight) >= len(line) + 1
+                        if room and self.sent_mm + step - self.done_mm <= self.window_mm + 1e-9:
+                            drv.write(line.encode("ascii") + b"\n")
+                            self._in_flight.append(len(line) + 1)
+                            self.sent_mm += step
+                            self.segments += 1
+                            nxt = self._segment()
+                            continue
+                    # Full (buffer or window): wait for an answer or a newer position.
+                    try:
+                        self._answer(drv._responses.get(timeout=poll_s), line if nxt else "")
+                        last_answer = time.monotonic()
+                        while not drv._responses.empty():
+                            self._answer(drv._responses.get_nowait(), "")
+                    except queue.Empty:
+                        pass
+                    if drv.status_seq != seq:
+                        seq, last_news = drv.status_seq, time.monotonic()
+                    elif time.monotonic() - last_news > 4 * poll_s:
+                        drv.query_status()  # nobody polls: ask ourselves
+                        seq, last_news = drv.status_seq, time.monotonic()
+                    if not self._in_flight:
+                        last_answer = time.monotonic()
+                    elif time.monotonic() - last_answer > deadline_s:
+                        raise DeviceError(
+                            f"injector controller: no answer to a streamed segment within "
+                            f"{deadline_s} s"
+                        )
         except RigError as exc:
             if not self._cancel.is_set():
                 self.error = exc

@@ -1,13 +1,21 @@
-"""The whole rig emulated: GRBL and DAQ emulators on ptys, the emulated camera, real drivers.
+"""The whole rig emulated, or any mix of real, emulated and virtual devices.
 
 `open_emulated_devices(config, clock, physics)` returns an `EmulatedRig` whose
 `devices` the protocol runs on exactly as on hardware; the emulators stay
 reachable for fault injection and for checking what the drivers sent. The
 injected length that feeds the physics is the GRBL emulator's master axis.
+
+`open_chosen_devices(config, clock)` builds what rig.toml's `device` fields
+(or `--devices`) choose per device: real hardware, the emulator with
+closed-form physics, or the emulator driven by the simulator (virtual). With
+a real injector and an emulated sensor, the sensor's physics reads the
+injected length from the injector's own status reports (extrapolated from the
+last two to the sample's time), since nothing else knows where the rod is.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +42,46 @@ class EmulatedRig:
         self.daq.close()
 
 
+def _daq_emulator(
+    config: RigConfig,
+    clock: Clock,
+    physics: Any,
+    length_source: Callable[[int], float],
+    **kw: Any,
+) -> tuple[DaqEmulator, PtyPort]:
+    cal = config.loadcell.calibration_model
+    dport = PtyPort()
+    daq = DaqEmulator(
+        dport,
+        clock,
+        physics,
+        length_source,
+        rate_hz=config.loadcell.rate_hz,
+        counts_per_n=1.0 / cal.gain_n_per_count,
+        zero_counts=round(cal.to_counts(0.0)),
+        **kw,
+    )
+    return daq, dport
+
+
+def _camera_emulator(
+    config: RigConfig,
+    clock: Clock,
+    physics: Any,
+    length_source: Callable[[int], float],
+    size_px: tuple[int, int] | None,
+) -> EmulatedCamera:
+    w, h = size_px or (config.camera.width_px, config.camera.height_px)
+    return EmulatedCamera(
+        clock,
+        physics if hasattr(physics, "frame") else None,
+        length_source,
+        fps=config.camera.fps,
+        width_px=w,
+        height_px=h,
+    )
+
+
 def open_emulated_devices(
     config: RigConfig,
     clock: Clock,
@@ -55,17 +103,13 @@ def open_emulated_devices(
     """
     physics = physics if physics is not None else TheoryPhysics(config.case)
     master = config.injector.master_axis
-    gport, dport = PtyPort(), PtyPort()
+    gport = PtyPort()
     grbl = GrblEmulator(gport, clock)
-    cal = config.loadcell.calibration_model
-    daq = DaqEmulator(
-        dport,
+    daq, dport = _daq_emulator(
+        config,
         clock,
         physics,
         grbl.length_source(master),
-        rate_hz=config.loadcell.rate_hz,
-        counts_per_n=1.0 / cal.gain_n_per_count,
-        zero_counts=round(cal.to_counts(0.0)),
         slack_tension_n=slack_tension_n,
         noise_n=noise_n,
         resolution_n=resolution_n,
@@ -73,14 +117,8 @@ def open_emulated_devices(
     )
     camera = None
     if config.camera.enabled:
-        w, h = camera_size_px or (config.camera.width_px, config.camera.height_px)
-        camera = EmulatedCamera(
-            clock,
-            physics if hasattr(physics, "frame") else None,
-            grbl.length_source(master),
-            fps=config.camera.fps,
-            width_px=w,
-            height_px=h,
+        camera = _camera_emulator(
+            config, clock, physics, grbl.length_source(master), camera_size_px
         )
     try:
         devices = connect(
@@ -96,3 +134,116 @@ def open_emulated_devices(
         daq.close()
         raise
     return EmulatedRig(devices, grbl, daq, camera)
+
+
+class ReportedLength:
+    """Injected length at time t from a real injector's status reports (the last two,
+    extrapolated at most `horizon_ns` beyond the newer): the emulated sensors' input."""
+
+    def __init__(self, horizon_ns: int = 50_000_000) -> None:
+        self.devices: RigDevices | None = None
+        self.horizon_ns = horizon_ns
+        self._last: tuple[Any, Any] = (None, None)
+
+    def __call__(self, t_ns: int) -> float:
+        if self.devices is None:
+            return 0.0
+        inj = self.devices.injector
+        st = inj.driver.status
+        if st is None:
+            return 0.0
+        prev, last = self._last
+        if st is not last:
+            self._last = prev, last = last, st
+        length = inj.injected_length_m(st)
+        if prev is None or st.t_ns <= prev.t_ns or not st.state.startswith(("Run", "Jog")):
+            return length
+        rate = (length - inj.injected_length_m(prev)) / (st.t_ns - prev.t_ns)
+        return length + rate * min(max(t_ns - st.t_ns, 0), self.horizon_ns)
+
+
+def open_chosen_devices(
+    config: RigConfig,
+    clock: Clock,
+    *,
+    camera_size_px: tuple[int, int] | None = None,
+    progress: bool = True,
+    seed: int = 0,
+) -> RigDevices:
+    """Each device as `config.devices` chooses: real, emulated or virtual."""
+    from rig.devices import open_camera, open_serial
+
+    kinds = config.devices
+    if not config.camera.enabled:
+        kinds["camera"] = "real"  # no camera at all: nothing to emulate
+    closers: list[Callable[[], None]] = []
+    physics: Any = None
+    if "virtual" in (kinds["loadcell"], kinds["camera"]):
+        from rig.virtual import LOADCELL_RESOLUTION_N, SimulationPhysics, camera_for, simulate_for
+
+        result = simulate_for(config, progress=progress)
+        cam_model = camera_for(config) if kinds["camera"] == "virtual" else None
+        physics = SimulationPhysics(result, cam_model, seed=seed, progress=progress)
+    theory = TheoryPhysics(config.case)
+
+    def physics_for(kind: str) -> Any:
+        return physics if kind == "virtual" else theory
+
+    reported = ReportedLength()
+    grbl: GrblEmulator | None = None
+    try:
+        if kinds["injector"] == "real":
+            inj = config.injector
+            injector_port = open_serial(inj.port, inj.baud, "GRBL board", "injector.port")
+            length: Callable[[int], float] = reported
+        else:
+            gport = PtyPort()
+            grbl = GrblEmulator(gport, clock)
+            closers.append(grbl.close)
+            injector_port = gport.open_host(config.injector.baud)
+            length = grbl.length_source(config.injector.master_axis)
+        if kinds["loadcell"] == "real":
+            lc = config.loadcell
+            loadcell_port = open_serial(lc.port, lc.baud, "load cell DAQ", "loadcell.port")
+        else:
+            virtual = kinds["loadcell"] == "virtual"
+            daq, dport = _daq_emulator(
+                config,
+                clock,
+                physics_for(kinds["loadcell"]),
+                length,
+                slack_tension_n=0.15,
+                noise_n=0.003,
+                resolution_n=LOADCELL_RESOLUTION_N if virtual else 0.0,
+                seed=seed,
+            )
+            closers.append(daq.close)
+            loadcell_port = dport.open_host(config.loadcell.baud)
+        camera: Any = None
+        if config.camera.enabled:
+            if kinds["camera"] == "real":
+                camera = open_camera(config, clock)
+            else:
+                camera = _camera_emulator(
+                    config, clock, physics_for(kinds["camera"]), length, camera_size_px
+                )
+    except BaseException:
+        for close in closers:
+            close()
+        raise
+    if all(k == "real" for k in kinds.values()):
+        source = "rig"
+    elif kinds["loadcell"] == "virtual" and kinds["injector"] != "real":
+        source = "virtual-rig"
+    else:
+        source = "emulated"
+    try:
+        devices = connect(config, clock, injector_port, loadcell_port, camera, source)
+    except BaseException:
+        for close in closers:
+            close()
+        raise
+    devices.closers += closers
+    devices.kinds = dict(kinds)
+    reported.devices = devices
+    return devices
