@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from rig.config import InjectorConfig
 from sim.cli import main
@@ -138,5 +137,5 @@ def test_kill_9_mid_injection_stops_the_rod_within_the_window(genuine, tmp_path)
         f"\nkill -9 at {y_at_kill:.1f} mm: the rod ran on {travel:.1f} mm (window "
         f"{window_mm:g} mm); feed while streaming within {ripple:.1%} of the commanded"
     )
-    assert 0 <= y_end - y_kill and travel <= 25.0
+    assert y_end >= y_kill and travel <= 25.0
     assert y_end < 1000  # nowhere near the 1.5 m the host had asked for
