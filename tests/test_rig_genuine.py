@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from rig.config import InjectorConfig
 from sim.cli import main
 from sim.recording import RecordingReader
