@@ -211,23 +211,45 @@ def test_line_contact_law_solves_eq16():
         assert n < k * delta
 
 
-def test_material_damping_dissipates_and_lowers_the_step_limit():
-    # Kelvin-Voigt damping (numerics.material_damping_s) takes energy out of a
-    # vibrating free rod; the automatic step accounts for it.
-    damped = DEFAULT.with_overrides({"numerics.material_damping_s": 1e-3})
-    assert step_limit(damped).dt_crit_s < 0.2 * step_limit(DEFAULT).dt_crit_s
+def test_material_damping_decays_a_bending_mode_at_omega_squared_tau():
+    # Kelvin-Voigt damping (numerics.material_damping_s), implicit: at the
+    # undamped step, a free-free rod's first bending mode (omega = 4.730^2
+    # sqrt(EI / rho A) / L^2) loses energy as exp(-omega^2 tau t); 10 ms (a
+    # damping ratio ~ 100 on the element-scale modes) stays stable.
     L, n = 0.1, 20
-    energy = {}
-    for tau in (0.0, 1e-3):
-        s = stepper(n, L, nfix_nodes=0, nfix_elems=0, gravity=False, case=damped)
+    omega = 4.730**2 * math.sqrt(EI / ROD.mass_per_length) / L**2
+    xi = np.linspace(0, 1, n + 1)
+    # the first free-free mode shape (beta L = 4.730) as the initial velocity
+    bl = 4.730
+    shape = np.cosh(bl * xi) + np.cos(bl * xi) - 0.9825 * (np.sinh(bl * xi) + np.sin(bl * xi))
+    for tau in (1e-4, 3e-4):
+        s = stepper(n, L, nfix_nodes=0, nfix_elems=0, gravity=False)
         s.set(tau=tau)
-        # a symmetric bending mode: no net momentum or angular momentum
-        s.state.v[1] = 0.05 * np.cos(2 * np.pi * np.linspace(0, 1, n + 1))
+        s.state.v[1] = 0.01 * shape
         e0 = s.energies().sum()
-        assert s.run_for(0.2) == K.OK
-        energy[tau] = s.energies().sum() / e0
-    assert energy[0.0] == pytest.approx(1.0, abs=0.01)
-    assert energy[1e-3] < 0.7
+        t = 0.1
+        assert s.run_for(t) == K.OK
+        ratio = s.energies().sum() / e0
+        assert ratio == pytest.approx(math.exp(-(omega**2) * tau * t), rel=0.1), tau
+    s = stepper(n, L, nfix_nodes=0, nfix_elems=0, gravity=False)
+    s.set(tau=1e-2)
+    s.state.v[1] = 0.05 * np.cos(2 * np.pi * xi)
+    s.state.om[2] = 20.0
+    e0 = s.energies().sum()
+    last = e0
+    for _ in range(20):
+        assert s.run_for(0.005) == K.OK
+        e = s.energies().sum()
+        assert e <= last * (1 + 1e-9)
+        last = e
+    assert last < 0.5 * e0
+
+
+def test_material_damping_keeps_the_step():
+    from sim.engine.run import Injection
+
+    damped = DEFAULT.with_overrides({"numerics.material_damping_s": 3e-3})
+    assert Injection(damped).dt == Injection(DEFAULT).dt
 
 
 def test_step_limit_rules():

@@ -197,8 +197,7 @@ class Counters(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Per-step work arrays of `advance` (their contents do not carry over, except
-    the previous strains of Kelvin-Voigt damping)."""
+    """Per-step work arrays of `advance` (their contents do not carry over)."""
 
     force: np.ndarray  # (3, n+1) nodal force
     torque: np.ndarray  # (3, n) element couple, material frame
@@ -207,8 +206,8 @@ class Scratch(NamedTuple):
     fmom: np.ndarray  # (3, n+1) moment of each node's wall-friction impulse, lab frame
     om_lab: np.ndarray  # (3, n+1) the elements' angular velocity, lab frame
     theta: np.ndarray  # (3, n+1) rotation vector at the Voronoi points
-    sig_prev: np.ndarray  # (3, n) strains of the last step (Kelvin-Voigt)
-    kap_prev: np.ndarray  # (3, n-1) curvatures of the last step (Kelvin-Voigt)
+    tri_c: np.ndarray  # (n,) the implicit damping's tridiagonal solve
+    tri_d: np.ndarray  # (n,)
 
 
 class SelfContact(NamedTuple):
@@ -511,6 +510,10 @@ def advance(
 
         # --- angular momentum (Eq. 12) in the material frame ---------------
         _spin(i0, ef, m, contact_on, lab_damp, dt, st, rod, scr)
+        if par.tau > 0.0:  # Kelvin-Voigt, implicit (no step limit)
+            _kelvin_voigt(i0, ef, m, st, rod, par, scr)
+            if contact_on:
+                _lab_spin(i0 + ef, n, st, scr)
         if par.self_on and cnt.n_active[0] > 0:
             _self_friction(st, rod, par, sc, cnt)
 
@@ -562,13 +565,10 @@ def _stretch(
     inv_l0: np.ndarray,
     fs: tuple[np.ndarray, np.ndarray, np.ndarray],
     ts: tuple[np.ndarray, np.ndarray, np.ndarray],
-    sp: tuple[np.ndarray, np.ndarray, np.ndarray],
     stiff: tuple[float, float, float],
-    kv: float,
     fp: tuple[float, float, float],
 ) -> tuple[float, float, float, float]:
-    """Stretch and shear of element e: f = B gamma (Eq. 11; plus kv B d(gamma)
-    with kv = tau / dt, Kelvin-Voigt, strains of the last step in sp), its couple
+    """Stretch and shear of element e: f = B gamma (Eq. 11), its couple
     (gamma + d3) x f (Eq. 12) to ts[e]; node e gets f - fp (fp: the lab force of
     element e-1). Returns the lab force and max |gamma|."""
     t0 = xs[0][e + 1] - xs[0][e]
@@ -584,13 +584,6 @@ def _stretch(
     n0 = stiff[0] * s0
     n1 = stiff[1] * s1
     n2 = stiff[2] * s2
-    if kv > 0.0:
-        n0 += kv * stiff[0] * (s0 - sp[0][e])
-        n1 += kv * stiff[1] * (s1 - sp[1][e])
-        n2 += kv * stiff[2] * (s2 - sp[2][e])
-        sp[0][e] = s0
-        sp[1][e] = s1
-        sp[2][e] = s2
     f0 = qs[0][e] * n0 + qs[3][e] * n1 + qs[6][e] * n2
     f1 = qs[1][e] * n0 + qs[4][e] * n1 + qs[7][e] * n2
     f2 = qs[2][e] * n0 + qs[5][e] * n1 + qs[8][e] * n2
@@ -609,15 +602,12 @@ def _bend(
     th: tuple[np.ndarray, np.ndarray, np.ndarray],
     inv_d0: np.ndarray,
     kap0: tuple[np.ndarray, np.ndarray, np.ndarray],
-    kp: tuple[np.ndarray, np.ndarray, np.ndarray],
     bk: tuple[float, float, float],
-    kv: float,
     ts: tuple[np.ndarray, np.ndarray, np.ndarray],
     cp: tuple[float, float, float],
 ) -> tuple[float, float, float]:
     """Bending and twist at Voronoi point k from theta (th): kappa = theta / D0,
-    q = G (kappa - kappa0) (plus kv G d(kappa), Kelvin-Voigt, curvatures of the
-    last step in kp) and q' + kappa x q (Eq. 12) on elements k and k+1; cp: what
+    q = G (kappa - kappa0) and q' + kappa x q (Eq. 12) on elements k and k+1; cp: what
     element k got from point k-1. Returns what element k+1 gets."""
     th0, th1, th2 = th[0][k], th[1][k], th[2][k]
     idl = inv_d0[k]
@@ -627,13 +617,6 @@ def _bend(
     b0 = bk[0] * (k0 - kap0[0][k])
     b1 = bk[1] * (k1 - kap0[1][k])
     b2 = bk[2] * (k2 - kap0[2][k])
-    if kv > 0.0:
-        b0 += kv * bk[0] * (k0 - kp[0][k])
-        b1 += kv * bk[1] * (k1 - kp[1][k])
-        b2 += kv * bk[2] * (k2 - kp[2][k])
-        kp[0][k] = k0
-        kp[1][k] = k1
-        kp[2][k] = k2
     c0 = 0.5 * (th1 * b2 - th2 * b1)
     c1 = 0.5 * (th2 * b0 - th0 * b2)
     c2 = 0.5 * (th0 * b1 - th1 * b0)
@@ -655,11 +638,10 @@ def _elastic_forces(
     over views from i0, from 0, branch-free: LLVM vectorises them.
     """
     x, q, inv_l0_all = st.x, st.q, rod.inv_l0
-    force, torque, sig_prev, kap_prev = scr.force, scr.torque, scr.sig_prev, scr.kap_prev
+    force, torque = scr.force, scr.torque
     shear_k, bend_k, kappa0 = rod.shear_k, rod.bend_k, rod.kappa0
     max_strain = par.max_strain
     stiff = (shear_k[0], shear_k[1], shear_k[2])
-    kv = par.tau / par.dt
     xs = (x[0, i0:], x[1, i0:], x[2, i0:])
     qs = _director_rows(q, i0)
     inv_l0 = inv_l0_all[i0:]
@@ -667,23 +649,16 @@ def _elastic_forces(
     ts = (torque[0, i0:], torque[1, i0:], torque[2, i0:])
     fp = (0.0, 0.0, 0.0)
     n_bad = 0
-    if kv > 0.0:
-        sp = (sig_prev[0, i0:], sig_prev[1, i0:], sig_prev[2, i0:])
-        for e in range(m):
-            f0, f1, f2, big = _stretch(e, xs, qs, inv_l0, fs, ts, sp, stiff, kv, fp)
-            fp = (f0, f1, f2)
-            n_bad += not big < max_strain  # also catches NaN
-    else:  # the same with the damping compiled out (sp unused: fs stands in)
-        for e in range(m):
-            f0, f1, f2, big = _stretch(e, xs, qs, inv_l0, fs, ts, fs, stiff, 0.0, fp)
-            fp = (f0, f1, f2)
-            n_bad += not big < max_strain
+    for e in range(m):
+        f0, f1, f2, big = _stretch(e, xs, qs, inv_l0, fs, ts, stiff, fp)
+        fp = (f0, f1, f2)
+        n_bad += not big < max_strain  # also catches NaN
     fs[0][m] = -fp[0]
     fs[1][m] = -fp[1]
     fs[2][m] = -fp[2]
     if n_bad > 0:  # find the first one (the step is abandoned)
         for e in range(m):
-            _, _, _, big = _stretch(e, xs, qs, inv_l0, fs, ts, fs, stiff, 0.0, fp)
+            _, _, _, big = _stretch(e, xs, qs, inv_l0, fs, ts, stiff, fp)
             if not big < max_strain:
                 return i0 + e, big, 0.0
     p_now = 0.0
@@ -691,8 +666,8 @@ def _elastic_forces(
         p_now -= fs[0][i]
 
     # bending and twist at the Voronoi points k (elements k, k+1): theta from
-    # Q_{k+1} Q_k^T, kappa = theta / D0, q = G (kappa - kappa0) (plus kv G
-    # d(kappa), Kelvin-Voigt) with q' + kappa x q (Eq. 12); theta in scr.theta
+    # Q_{k+1} Q_k^T, kappa = theta / D0, q = G (kappa - kappa0) with
+    # q' + kappa x q (Eq. 12); theta in scr.theta
     th = (scr.theta[0, i0:], scr.theta[1, i0:], scr.theta[2, i0:])
     nv = m - 1
     n_large = 0
@@ -706,13 +681,8 @@ def _elastic_forces(
     inv_d0 = rod.inv_d0[i0:]
     bk = (bend_k[0], bend_k[1], bend_k[2])
     cp = (0.0, 0.0, 0.0)  # torque on element k from the Voronoi point k-1
-    if kv > 0.0:
-        kp = (kap_prev[0, i0:], kap_prev[1, i0:], kap_prev[2, i0:])
-        for k in range(nv):
-            cp = _bend(k, th, inv_d0, kap0, kp, bk, kv, ts, cp)
-    else:  # the same with the damping compiled out (kp unused: th stands in)
-        for k in range(nv):
-            cp = _bend(k, th, inv_d0, kap0, th, bk, 0.0, ts, cp)
+    for k in range(nv):
+        cp = _bend(k, th, inv_d0, kap0, bk, ts, cp)
     ts[0][nv] += cp[0]
     ts[1][nv] += cp[1]
     ts[2][nv] += cp[2]
@@ -1063,6 +1033,61 @@ def _friction_impulse(
     jl = m_eff * ul if cancel <= mu_sl * bound else mu_dl * slide * ul
     # the impulse on the rod opposes the slip
     return -ja, jl * nz, -jl * ny
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+def _kelvin_voigt(i0: int, ef: int, m: int, st: RodState, rod: RodProps, par: Params,
+                  scr: Scratch) -> None:  # fmt: skip
+    """Kelvin-Voigt damping of bending and twist (retardation time tau), implicit:
+    the couple tau G d(kappa)/dt at each Voronoi point, with d(kappa)/dt =
+    (om_k+1 - om_k) / D0 per material component, taken at the new angular
+    velocities: (I + dt C) om' = I om* for the trial om*, C the damping matrix.
+    It is tridiagonal along the rod for each component and solved exactly (Thomas
+    algorithm), which keeps the scheme stable at the undamped step whatever tau
+    (a per-point split would not be: it drives the shear-rotation coupling
+    unstable). Driven elements keep their angular velocity (they enter the right
+    side). Stretch and shear are not damped."""
+    om, iner, bk = st.om, rod.inertia, rod.bend_k
+    cp, dp = scr.tri_c, scr.tri_d
+    f = i0 + ef  # first free element
+    n = i0 + m
+    if n - f < 1:
+        return
+    h_tau = par.dt * par.tau
+    for a in range(3):
+        # alpha_k = dt tau G_a / D0 couples elements k and k+1 (Voronoi point k)
+        ka = h_tau * bk[a]
+        # forward sweep over e = f .. n-1: b_e w_e - alpha_{e-1} w_{e-1} - alpha_e w_{e+1} = I w*
+        al_prev = ka * rod.inv_d0[f - 1] if f >= 1 and f - 1 >= i0 else 0.0
+        known = om[a, f - 1] * al_prev if al_prev > 0.0 else 0.0
+        c_prev = 0.0
+        d_prev = 0.0
+        for e in range(f, n):
+            al = ka * rod.inv_d0[e] if e < n - 1 else 0.0
+            b = iner[a, e] + al_prev + al
+            rhs = iner[a, e] * om[a, e] + (known if e == f else 0.0)
+            sub = -al_prev if e > f else 0.0
+            den = b - sub * c_prev
+            cp[e] = -al / den
+            dp[e] = (rhs - sub * d_prev) / den
+            c_prev = cp[e]
+            d_prev = dp[e]
+            al_prev = al
+        w = dp[n - 1]
+        om[a, n - 1] = w
+        for e in range(n - 2, f - 1, -1):
+            w = dp[e] - cp[e] * w
+            om[a, e] = w
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+def _lab_spin(f: int, n: int, st: RodState, scr: Scratch) -> None:
+    """The lab-frame angular velocities of elements f .. n-1 into scr.om_lab."""
+    q, om, w = st.q, st.om, scr.om_lab
+    for e in range(f, n):
+        w[0, e] = q[0, 0, e] * om[0, e] + q[1, 0, e] * om[1, e] + q[2, 0, e] * om[2, e]
+        w[1, e] = q[0, 1, e] * om[0, e] + q[1, 1, e] * om[1, e] + q[2, 1, e] * om[2, e]
+        w[2, e] = q[0, 2, e] * om[0, e] + q[1, 2, e] * om[1, e] + q[2, 2, e] * om[2, e]
 
 
 # --- contact of the rod with itself -------------------------------------------

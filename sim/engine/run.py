@@ -213,6 +213,14 @@ SELF_SKIN_FRACTION = 0.25
 """Verlet skin of the self-contact candidate list, relative to d."""
 
 
+def explicit_part(case: Case) -> Case:
+    """What sets the explicit step: the case without its Kelvin-Voigt damping,
+    which the kernel takes implicitly (`kernels._kelvin_voigt`: no step limit)."""
+    if case.numerics.material_damping_s == 0.0:
+        return case
+    return case.with_overrides({"numerics.material_damping_s": 0.0})
+
+
 def default_max_time_s(case: Case) -> float:
     """numerics.max_time_s, or 1.5 x the planned injection, hold and withdrawal, + 0.5 s."""
     inj, num = case.injection, case.numerics
@@ -246,8 +254,8 @@ class Injection:
         self.case = case
         num, inj, rod = case.numerics, case.injection, case.rod
         el = num.element_length_m
-        self.dt = choose_dt(case)
-        self.limit = step_limit(case)
+        self.dt = choose_dt(explicit_part(case))
+        self.limit = step_limit(explicit_part(case))
         n = math.ceil(inj.target_length_m / el) + SPARE_ELEMENTS
         self.n = n
         self.l_start = START_ELEMENTS * el

@@ -177,8 +177,8 @@ class Stepper:
             fmom=np.zeros((3, n + 1)),
             om_lab=np.zeros((3, n + 1)),
             theta=np.zeros((3, n + 1)),
-            sig_prev=np.zeros((3, n)),
-            kap_prev=np.zeros((3, n - 1)),  # strains of the straight start
+            tri_c=np.zeros(n),
+            tri_d=np.zeros(n),
         )
         cap = SELF_PAIRS_PER_NODE * (n + 1) if self.params.self_on else 1
         m = n if self.params.self_on else 1
