@@ -9,7 +9,10 @@
    rod sees as a plane), pipe contact and implicit Coulomb friction, all steps
    in one numba call. Prints ns per element-step for both and the ratio.
 2. The full rod-in-pipe step (contact and friction) in the paper's D = 12 mm
-   case injected to lock-up, warm: wall time and ns per active element-step.
+   case, warm: to the first self-contact without rod-rod contact (the paper's
+   end of a simulation), then with it to 0.2 m past lock-up (target under 3 s
+   on one core), then the same with Kelvin-Voigt damping (target under 2 x):
+   wall and CPU time, ns per active element-step, the cost ratios.
 
 Run: .venv/bin/python benchmarks/bench_engine.py  (PyElastica: pip install
 pyelastica==1.0.0, the `bench` extra; skipped with a message when missing).
@@ -140,14 +143,41 @@ def main() -> None:
         print("PyElastica is not installed: pip install pyelastica==1.0.0 (the `bench` extra)")
 
     simulate(DEFAULT.with_overrides({"injection.target_length_m": 0.05}))  # warm the cache
-    runs = [simulate(DEFAULT) for _ in range(3)]
-    wall = statistics.median(r.metadata["wall_time_s"] for r in runs)
-    ns = statistics.median(r.metadata["ns_per_element_step"] for r in runs)
-    r = runs[0]
+    print()
+    print("paper D = 12 mm case, warm, median of 3 (cpu: this process's CPU time)")
+    runs = {
+        "first self-contact, no rod-rod contact": DEFAULT.with_overrides(
+            {"numerics.self_contact": False}
+        ),
+        f"{DEFAULT.numerics.lockup_overrun_m:g} m past lock-up, self-contact": DEFAULT,
+        "the same, Kelvin-Voigt tau = 3 ms": DEFAULT.with_overrides(
+            {"numerics.material_damping_s": 3e-3}
+        ),
+    }
+    ns_of = {}
+    for label, case in runs.items():
+        rows = []
+        for _ in range(3):
+            c0 = time.process_time()
+            r = simulate(case)
+            cpu = time.process_time() - c0
+            rows.append(
+                (r.metadata["wall_time_s"], cpu, cpu * 1e9 / r.metadata["element_steps"], r)
+            )
+        wall = statistics.median(x[0] for x in rows)
+        cpu = statistics.median(x[1] for x in rows)
+        ns = statistics.median(x[2] for x in rows)
+        ns_of[label] = ns
+        r = rows[0][3]
+        print(
+            f"  {label}: to {r.events.stop_reason} at l = {r.injected_length_m[-1]:.3f} m, "
+            f"wall {wall:.2f} s, cpu {cpu:.2f} s, {r.metadata['steps']} steps, "
+            f"{ns:.1f} ns per active element-step (cpu)"
+        )
+    names = list(ns_of)
     print(
-        f"\npaper D = 12 mm case to {r.events.stop_reason} at l = {r.injected_length_m[-1]:.3f} m "
-        f"(median of 3): wall {wall:.2f} s, {r.metadata['steps']} steps, "
-        f"{ns:.1f} ns per active element-step (contact + friction)"
+        f"  self-contact step cost ratio {ns_of[names[1]] / ns_of[names[0]]:.2f} (target 1.5); "
+        f"damped / undamped {ns_of[names[2]] / ns_of[names[1]]:.2f} (target 2)"
     )
 
 

@@ -193,6 +193,8 @@ class Counters(NamedTuple):
     self_length: np.ndarray  # float64: injected length then, m
     self_pair: np.ndarray  # int64 (2,): the first pair in contact
     max_self_pen: np.ndarray  # float64: largest rod-rod penetration / d so far
+    kv_first: np.ndarray  # int64: first free element of the damping's factorisation
+    kv_h_tau: np.ndarray  # float64: dt tau it was made for
     rng: np.ndarray  # uint64: splitmix64 stream of the imperfection
 
 
@@ -206,8 +208,9 @@ class Scratch(NamedTuple):
     fmom: np.ndarray  # (3, n+1) moment of each node's wall-friction impulse, lab frame
     om_lab: np.ndarray  # (3, n+1) the elements' angular velocity, lab frame
     theta: np.ndarray  # (3, n+1) rotation vector at the Voronoi points
-    tri_c: np.ndarray  # (n,) the implicit damping's tridiagonal solve
-    tri_d: np.ndarray  # (n,)
+    tri_c: np.ndarray  # (3, n) the implicit damping's factorisation: upper factors
+    tri_inv: np.ndarray  # (3, n) and reciprocal pivots (kept while valid)
+    tri_d: np.ndarray  # (3, n) its forward sweep
 
 
 class SelfContact(NamedTuple):
@@ -511,7 +514,7 @@ def advance(
         # --- angular momentum (Eq. 12) in the material frame ---------------
         _spin(i0, ef, m, contact_on, lab_damp, dt, st, rod, scr)
         if par.tau > 0.0:  # Kelvin-Voigt, implicit (no step limit)
-            _kelvin_voigt(i0, ef, m, st, rod, par, scr)
+            _kelvin_voigt(i0, ef, m, st, rod, par, scr, cnt)
             if contact_on:
                 _lab_spin(i0 + ef, n, st, scr)
         if par.self_on and cnt.n_active[0] > 0:
@@ -1036,8 +1039,10 @@ def _friction_impulse(
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
-def _kelvin_voigt(i0: int, ef: int, m: int, st: RodState, rod: RodProps, par: Params,
-                  scr: Scratch) -> None:  # fmt: skip
+def _kelvin_voigt(
+    i0: int, ef: int, m: int, st: RodState, rod: RodProps, par: Params, scr: Scratch,
+    cnt: Counters,
+) -> None:  # fmt: skip
     """Kelvin-Voigt damping of bending and twist (retardation time tau), implicit:
     the couple tau G d(kappa)/dt at each Voronoi point, with d(kappa)/dt =
     (om_k+1 - om_k) / D0 per material component, taken at the new angular
@@ -1045,39 +1050,71 @@ def _kelvin_voigt(i0: int, ef: int, m: int, st: RodState, rod: RodProps, par: Pa
     It is tridiagonal along the rod for each component and solved exactly (Thomas
     algorithm), which keeps the scheme stable at the undamped step whatever tau
     (a per-point split would not be: it drives the shear-rotation coupling
-    unstable). Driven elements keep their angular velocity (they enter the right
-    side). Stretch and shear are not damped."""
+    unstable). The matrix changes only with the first free element: its
+    factorisation (scr.tri_c, scr.tri_inv) is kept until then, and each step
+    only runs the two sweeps, the three components side by side. Driven
+    elements keep their angular velocity (they enter the right side). Stretch
+    and shear are not damped."""
     om, iner, bk = st.om, rod.inertia, rod.bend_k
-    cp, dp = scr.tri_c, scr.tri_d
+    cp, inv = scr.tri_c, scr.tri_inv
     f = i0 + ef  # first free element
     n = i0 + m
     if n - f < 1:
         return
     h_tau = par.dt * par.tau
-    for a in range(3):
-        # alpha_k = dt tau G_a / D0 couples elements k and k+1 (Voronoi point k)
-        ka = h_tau * bk[a]
-        # forward sweep over e = f .. n-1: b_e w_e - alpha_{e-1} w_{e-1} - alpha_e w_{e+1} = I w*
-        al_prev = ka * rod.inv_d0[f - 1] if f >= 1 and f - 1 >= i0 else 0.0
-        known = om[a, f - 1] * al_prev if al_prev > 0.0 else 0.0
-        c_prev = 0.0
-        d_prev = 0.0
-        for e in range(f, n):
-            al = ka * rod.inv_d0[e] if e < n - 1 else 0.0
-            b = iner[a, e] + al_prev + al
-            rhs = iner[a, e] * om[a, e] + (known if e == f else 0.0)
-            sub = -al_prev if e > f else 0.0
-            den = b - sub * c_prev
-            cp[e] = -al / den
-            dp[e] = (rhs - sub * d_prev) / den
-            c_prev = cp[e]
-            d_prev = dp[e]
-            al_prev = al
-        w = dp[n - 1]
-        om[a, n - 1] = w
-        for e in range(n - 2, f - 1, -1):
-            w = dp[e] - cp[e] * w
-            om[a, e] = w
+    # alpha_k = dt tau G_a / D0 couples elements k and k+1 (Voronoi point k);
+    # row e: (I_e + alpha_{e-1} + alpha_e) w_e - alpha_{e-1} w_{e-1} - alpha_e w_{e+1}
+    link = f >= 1 and f - 1 >= i0  # a driven element before the first free one
+    if cnt.kv_first[0] != f or cnt.kv_h_tau[0] != h_tau:
+        for a in range(3):
+            ka = h_tau * bk[a]
+            al_prev = ka * rod.inv_d0[f - 1] if link else 0.0
+            c_prev = 0.0
+            for e in range(f, n):
+                al = ka * rod.inv_d0[e] if e < n - 1 else 0.0
+                sub = -al_prev if e > f else 0.0
+                den = iner[a, e] + al_prev + al - sub * c_prev
+                inv[a, e] = 1.0 / den
+                cp[a, e] = -al / den
+                c_prev = cp[a, e]
+                al_prev = al
+        cnt.kv_first[0] = f
+        cnt.kv_h_tau[0] = h_tau
+    # forward sweep: d_e = (I_e w*_e + alpha_{e-1} d_{e-1}) / den_e (the sub-diagonal is
+    # -alpha_{e-1}); the driven element's known w enters row f
+    k0, k1, k2 = h_tau * bk[0], h_tau * bk[1], h_tau * bk[2]
+    if link:
+        idl = rod.inv_d0[f - 1]
+        d0 = k0 * idl * om[0, f - 1]
+        d1 = k1 * idl * om[1, f - 1]
+        d2 = k2 * idl * om[2, f - 1]
+    else:
+        d0 = d1 = d2 = 0.0
+    dps = scr.tri_d
+    for e in range(f, n):
+        # the term from row e-1 (or the known driven element for e = f)
+        d0 = (iner[0, e] * om[0, e] + d0) * inv[0, e]
+        d1 = (iner[1, e] * om[1, e] + d1) * inv[1, e]
+        d2 = (iner[2, e] * om[2, e] + d2) * inv[2, e]
+        dps[0, e] = d0
+        dps[1, e] = d1
+        dps[2, e] = d2
+        if e < n - 1:
+            al_e = rod.inv_d0[e]
+            d0 *= k0 * al_e
+            d1 *= k1 * al_e
+            d2 *= k2 * al_e
+    w0, w1, w2 = dps[0, n - 1], dps[1, n - 1], dps[2, n - 1]
+    om[0, n - 1] = w0
+    om[1, n - 1] = w1
+    om[2, n - 1] = w2
+    for e in range(n - 2, f - 1, -1):
+        w0 = dps[0, e] - cp[0, e] * w0
+        w1 = dps[1, e] - cp[1, e] * w1
+        w2 = dps[2, e] - cp[2, e] * w2
+        om[0, e] = w0
+        om[1, e] = w1
+        om[2, e] = w2
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)

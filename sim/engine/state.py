@@ -167,6 +167,8 @@ class Stepper:
             self_length=_one(f8, math.nan),
             self_pair=np.full(2, -1, dtype=i8),
             max_self_pen=_one(f8),
+            kv_first=_one(i8, -1),
+            kv_h_tau=_one(f8, -1.0),
             rng=_one(np.uint64, rng0),
         )
         self.scratch = Scratch(
@@ -177,8 +179,9 @@ class Stepper:
             fmom=np.zeros((3, n + 1)),
             om_lab=np.zeros((3, n + 1)),
             theta=np.zeros((3, n + 1)),
-            tri_c=np.zeros(n),
-            tri_d=np.zeros(n),
+            tri_c=np.zeros((3, n)),
+            tri_inv=np.zeros((3, n)),
+            tri_d=np.zeros((3, n)),
         )
         cap = SELF_PAIRS_PER_NODE * (n + 1) if self.params.self_on else 1
         m = n if self.params.self_on else 1
