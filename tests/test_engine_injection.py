@@ -1,8 +1,8 @@
 """The injection simulator against the paper's theory, and its interface.
 
 CI runs one full injection of the paper's D = 12 mm case to helical
-initiation (about 3 s warm); the clearance sweep and the run to lock-up are
-marked slow.
+initiation (about 3 s warm); the clearance sweep is marked slow (the run
+through lock-up is in test_engine_self_contact.py).
 """
 
 from __future__ import annotations
@@ -149,19 +149,6 @@ def test_cli_simulate_table(capsys):
     assert main(["simulate", "--no-progress", "--set", "injection.target_length_m=0.05"]) == 0
     out = capsys.readouterr().out
     assert "helical initiation l_h (Eq. 7)" in out and "not reached" in out
-
-
-@pytest.mark.slow
-def test_d12_to_lockup_shows_all_phases():
-    r = simulate(DEFAULT)
-    ev = r.events
-    pred = predict(DEFAULT)
-    assert ev.stop_reason == "lockup"
-    assert ev.l_h_m is not None and ev.l_l_self_contact_m is not None
-    assert ev.l_h_m < ev.l_l_self_contact_m < 2 * pred["l_l"]
-    # the force rises steeply after helical initiation (Eq. 8)
-    sel = np.abs(r.injected_length_m - (ev.l_l_self_contact_m - 0.02)) < 0.01
-    assert r.force_n[sel].mean() > 2 * pred["P_h"]
 
 
 @pytest.mark.slow

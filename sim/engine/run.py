@@ -480,6 +480,12 @@ class Injection:
             "source": "simulation",
             "software_version": __version__,
             "injector": num.injector,
+            "injector_note": (
+                "pinned: the kink at the injector makes results resolution-dependent "
+                "(README, Simulating an injection)"
+                if num.injector == "pinned"
+                else "clamped (Eq. 14)"
+            ),
             "injector_line": "pipe bottom, z = -(dr + resting sink), parallel to the axis",
             "injector_height_m": self.z_inj,
             "dt_s": self.dt,
