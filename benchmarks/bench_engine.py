@@ -9,10 +9,10 @@
    rod sees as a plane), pipe contact and implicit Coulomb friction, all steps
    in one numba call. Prints ns per element-step for both and the ratio.
 2. The full rod-in-pipe step (contact and friction) in the paper's D = 12 mm
-   case, warm: to the first self-contact without rod-rod contact (the paper's
-   end of a simulation), then with it to 0.2 m past lock-up (target under 3 s
-   on one core), then the same with Kelvin-Voigt damping (target under 2 x):
-   wall and CPU time, ns per active element-step, the cost ratios.
+   case, warm, injected to 0.2 m past lock-up (target under 3 s on one core):
+   without rod-rod contact (the rod passes through itself: today's step), with
+   it (target under 1.5 x the step cost), and with Kelvin-Voigt damping (target
+   under 2 x): wall and CPU time, ns per active element-step, the cost ratios.
 
 Run: .venv/bin/python benchmarks/bench_engine.py  (PyElastica: pip install
 pyelastica==1.0.0, the `bench` extra; skipped with a message when missing).
@@ -145,11 +145,18 @@ def main() -> None:
     simulate(DEFAULT.with_overrides({"injection.target_length_m": 0.05}))  # warm the cache
     print()
     print("paper D = 12 mm case, warm, median of 3 (cpu: this process's CPU time)")
+    # the same injection (to where the default run stops, 0.2 m past lock-up) with
+    # and without rod-rod contact (without it the rod passes through itself)
+    end = simulate(DEFAULT).injected_length_m[-1]
     runs = {
-        "first self-contact, no rod-rod contact": DEFAULT.with_overrides(
-            {"numerics.self_contact": False}
+        "no rod-rod contact (passes through itself)": DEFAULT.with_overrides(
+            {
+                "numerics.self_contact": False,
+                "numerics.stop_at_lockup": False,
+                "injection.target_length_m": float(end),
+            }
         ),
-        f"{DEFAULT.numerics.lockup_overrun_m:g} m past lock-up, self-contact": DEFAULT,
+        f"self-contact, {DEFAULT.numerics.lockup_overrun_m:g} m past lock-up": DEFAULT,
         "the same, Kelvin-Voigt tau = 3 ms": DEFAULT.with_overrides(
             {"numerics.material_damping_s": 3e-3}
         ),
