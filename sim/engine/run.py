@@ -341,8 +341,9 @@ class Injection:
 
     def advance(self, duration_s: float, speed_m_s: float | None = None) -> bool:
         """Run `duration_s` more at `speed_m_s` (default: the present speed).
-        Returns False once max_time or the output is exhausted."""
-        return self.run(duration_s, speed_m_s) != "max_time"
+        Returns False if it could not: max_time or the output is exhausted, or
+        the allocated rod (the case's target length) is all injected."""
+        return self.run(duration_s, speed_m_s) is None
 
     def run(
         self,
@@ -352,7 +353,8 @@ class Injection:
     ) -> str | None:
         """Run for `duration_s` (None: until `until` or max_time) at `speed_m_s`,
         checking `until()` (a stop reason, or None to go on) after every chunk.
-        Returns the stop reason, "max_time", or None when the duration ran out."""
+        Returns the stop reason, "max_time", "rod_end", or None when the duration
+        ran out."""
         if speed_m_s is not None and (not self.phases or speed_m_s != self.speed_m_s):
             self.set_speed(speed_m_s)
         elif not self.phases:
@@ -360,12 +362,15 @@ class Injection:
         st = self.stepper
         it_stop = self.it_max if duration_s is None else st.it + round(duration_s / self.dt)
         it_stop = min(it_stop, self.it_max)
+        rod_end = (self.n - 1) * self.case.numerics.element_length_m
         while True:
             if self.full or st.it >= self.it_max:
                 self.full = True
                 return "max_time"
             if st.it >= it_stop:
                 return None
+            if self.speed_m_s > 0 and self.length >= rod_end:
+                return "rod_end"  # the allocated rod is all in (injection.target_length_m)
             self._chunk(it_stop)
             if until is not None:
                 reason = until()
