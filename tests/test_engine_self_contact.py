@@ -115,6 +115,40 @@ def test_a_falling_capsule_does_not_pass_through():
     assert 0.0 < s.state.v[2, 4] - s.state.v[2, 0] < 0.3  # bounced, damped
 
 
+def test_candidate_list_holds_every_close_pair():
+    # A tight helix in the pipe (pitch 1.1 d, coils one turn apart nearly touch)
+    # with some noise: the x-sorted cell list must find every pair of elements at
+    # least `gap` apart whose segments are closer than d + skin (brute force).
+    n, el, gap, skin = 400, 2.5e-3, 8, 0.25 * D
+    radius = 4.4e-3
+    turn = 2 * math.pi * radius
+    pitch = 1.1 * D
+    s_arc = np.arange(n + 1) * el * turn / math.hypot(turn, pitch)
+    phase = 2 * math.pi * s_arc / turn
+    rng = np.random.default_rng(3)
+    x = np.stack([s_arc * pitch / turn, radius * np.sin(phase), -radius * np.cos(phase)])
+    x += 2e-4 * rng.standard_normal(x.shape)
+    props = rod_props(ROD, n, el)._replace(shear_k=np.zeros(3), bend_k=np.zeros(3))
+    q = np.repeat(np.eye(3)[:, :, None], n, axis=2).copy()
+    state = K.RodState(x=x, v=np.zeros((3, n + 1)), q=q, om=np.zeros((3, n)))
+    p = make_params(
+        dt=1e-7, mode=K.MODE_FIXED, max_strain=1e9, radius=D / 2, el_len=el,
+        self_on=True, k_self=0.0, self_gap=gap, skin=skin,
+    )  # fmt: skip
+    s = Stepper(props, state, p, n_out=10)
+    assert s.advance(1) == K.OK
+    k = int(s.counters.n_pairs[0])
+    found = {tuple(pair) for pair in s.self_contact.pairs[:, :k].T.tolist()}
+    want = set()
+    for a in range(n):
+        for b in range(a + gap, n):
+            c0, c1, c2, _, _ = K._closest(x, a, b)
+            if c0 * c0 + c1 * c1 + c2 * c2 < (D + skin) ** 2:
+                want.add((a, b))
+    assert len(want) > n  # the coils touch all along
+    assert found == want
+
+
 def short_straight(length_m: float = 0.3) -> Injection:
     case = DEFAULT.with_overrides({"injection.target_length_m": length_m + 0.05})
     return Injection(case)
