@@ -215,6 +215,14 @@ SELF_SKIN_FRACTION = 0.25
 """Verlet skin of the self-contact candidate list, relative to d."""
 
 
+def explicit_part(case: Case) -> Case:
+    """What sets the explicit step: the case without its Kelvin-Voigt damping,
+    which the kernel takes implicitly (`kernels._kelvin_voigt`: no step limit)."""
+    if case.numerics.material_damping_s == 0.0:
+        return case
+    return case.with_overrides({"numerics.material_damping_s": 0.0})
+
+
 def default_max_time_s(case: Case) -> float:
     """numerics.max_time_s, or 1.5 x the planned injection, hold and withdrawal, + 0.5 s."""
     inj, num = case.injection, case.numerics
@@ -248,8 +256,8 @@ class Injection:
         self.case = case
         num, inj, rod = case.numerics, case.injection, case.rod
         el = num.element_length_m
-        self.dt = choose_dt(case)
-        self.limit = step_limit(case)
+        self.dt = choose_dt(explicit_part(case))
+        self.limit = step_limit(explicit_part(case))
         n = math.ceil(inj.target_length_m / el) + SPARE_ELEMENTS
         self.n = n
         self.l_start = START_ELEMENTS * el
@@ -337,8 +345,9 @@ class Injection:
 
     def advance(self, duration_s: float, speed_m_s: float | None = None) -> bool:
         """Run `duration_s` more at `speed_m_s` (default: the present speed).
-        Returns False once max_time or the output is exhausted."""
-        return self.run(duration_s, speed_m_s) != "max_time"
+        Returns False if it could not: max_time or the output is exhausted, or
+        the allocated rod (the case's target length) is all injected."""
+        return self.run(duration_s, speed_m_s) is None
 
     def run(
         self,
@@ -348,7 +357,8 @@ class Injection:
     ) -> str | None:
         """Run for `duration_s` (None: until `until` or max_time) at `speed_m_s`,
         checking `until()` (a stop reason, or None to go on) after every chunk.
-        Returns the stop reason, "max_time", or None when the duration ran out."""
+        Returns the stop reason, "max_time", "rod_end", or None when the duration
+        ran out."""
         if speed_m_s is not None and (not self.phases or speed_m_s != self.speed_m_s):
             self.set_speed(speed_m_s)
         elif not self.phases:
@@ -356,12 +366,15 @@ class Injection:
         st = self.stepper
         it_stop = self.it_max if duration_s is None else st.it + round(duration_s / self.dt)
         it_stop = min(it_stop, self.it_max)
+        rod_end = (self.n - 1) * self.case.numerics.element_length_m
         while True:
             if self.full or st.it >= self.it_max:
                 self.full = True
                 return "max_time"
             if st.it >= it_stop:
                 return None
+            if self.speed_m_s > 0 and self.length >= rod_end:
+                return "rod_end"  # the allocated rod is all in (injection.target_length_m)
             self._chunk(it_stop)
             if until is not None:
                 reason = until()
@@ -477,6 +490,12 @@ class Injection:
             "source": "simulation",
             "software_version": __version__,
             "injector": num.injector,
+            "injector_note": (
+                "pinned: the kink at the injector makes results resolution-dependent "
+                "(README, Simulating an injection)"
+                if num.injector == "pinned"
+                else "clamped (Eq. 14)"
+            ),
             "injector_line": "pipe bottom, z = -(dr + resting sink), parallel to the axis",
             "injector_height_m": self.z_inj,
             "dt_s": self.dt,
