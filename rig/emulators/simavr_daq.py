@@ -163,18 +163,18 @@ class SimavrDaq:
             cmd += ["--duration", repr(duration_s)]
         if link is not None:
             cmd += ["--link", str(link)]
-        self.process = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
+        self.stderr_path = self.workdir / "bench.stderr"
+        with open(self.stderr_path, "wb") as err:  # a file: a chatty simavr never blocks
+            self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
         self.lines: list[str] = []
         self._pty = threading.Event()
         self._done = threading.Event()
         self._reader = threading.Thread(target=self._read, name="simavr-stdout", daemon=True)
         self._reader.start()
         if not self._pty.wait(10.0) or self.device_path is None:
-            err = self.process.stderr.read() if self.process.poll() is not None else ""  # type: ignore[union-attr]
+            tail = self.stderr_path.read_text(errors="replace")[-300:]
             self.close()
-            raise DeviceError(f"simavr bench did not start: {err.strip() or 'no pty'}")
+            raise DeviceError(f"simavr bench did not start: {tail.strip() or 'no pty'}")
 
     @property
     def device_path(self) -> str | None:
@@ -226,9 +226,8 @@ class SimavrDaq:
                 self.process.kill()
                 self.process.wait(5.0)
         self._reader.join(2.0)
-        for stream in (self.process.stdout, self.process.stderr):
-            if stream is not None:
-                stream.close()
+        if self.process.stdout is not None:
+            self.process.stdout.close()
         if self._tmp is not None and not os.environ.get("SIMAVR_DAQ_KEEP"):
             self._tmp.cleanup()
 
