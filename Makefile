@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 STAMP   = $(VENV)/.installed-stamp
 
-.PHONY: demo test lint bench proto clean sysdeps
+.PHONY: demo test lint bench proto clean sysdeps screenshots
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,17 @@ sysdeps:
 test: sysdeps lint
 	$(BIN)/pytest $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
+
+# The README's pictures of the review, looked at in rerun's own viewer under Xvfb: a
+# 3-run test on the virtual rig and a simulation of the same case, then every kind of .rrd
+# (review as it opens and at helical initiation, replay, comparison of the runs).
+SHOTS = build/screenshots
+screenshots: $(STAMP)
+	rm -rf $(SHOTS) && mkdir -p $(SHOTS)
+	$(BIN)/lockup demo --runs 3 --output-dir $(SHOTS)
+	$(BIN)/lockup simulate -o $(SHOTS)/sim-D12.mcap
+	$(BIN)/python -m analysis.screenshots --recording $$(ls $(SHOTS)/demo-*.mcap | head -1) \
+	  --sim $(SHOTS)/sim-D12.mcap --compare $(SHOTS)/sim-D12.mcap -o docs/images
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'

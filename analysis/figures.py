@@ -172,8 +172,9 @@ def _seed_spread(ax: Any, x: np.ndarray, y: np.ndarray, color: str, what: str) -
     mean = np.array([np.nanmean(y[g]) if g.any() else np.nan for g in groups])
     lo = np.array([np.nanmin(y[g]) if g.any() else np.nan for g in groups])
     hi = np.array([np.nanmax(y[g]) if g.any() else np.nan for g in groups])
-    ax.errorbar(keys, mean, yerr=[mean - lo, hi - mean], fmt="o", ms=5, color=color,
-                capsize=3, label=f"{what}, mean and range of {n_max} seeds")  # fmt: skip
+    spread = float(np.nanmax((hi - lo) / np.abs(mean))) * 100
+    ax.errorbar(keys, mean, yerr=[mean - lo, hi - mean], fmt="o", ms=5, color=color, capsize=3,
+                label=f"{what}, mean and range of {n_max} seeds (range up to {spread:.1f} %)")  # fmt: skip
 
 
 def fig4(table: ResultsTable | str | Path, path: str | Path) -> Path:

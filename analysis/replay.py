@@ -397,25 +397,26 @@ def metadata_markdown(name: str, record: dict[str, str], limit: int = 300) -> st
     return "\n".join(lines)
 
 
-def replay_blueprint(reach_m: float = 0.3, inner_diameter_m: float = 0.012) -> Any:
-    """Camera over the 3-D rod on the left; force, raw counts, injector positions and
-    speed (each a plot of its own: one unit per axis) over the logs on the right."""
+def replay_blueprint(
+    reach_m: float = 0.3, inner_diameter_m: float = 0.012, shapes: bool = True
+) -> Any:
+    """Camera over the 3-D rod (where the recording has rod shapes) on the left; force,
+    raw counts, injector positions and speed (each a plot of its own: one unit per
+    axis) over the logs on the right."""
     import rerun.blueprint as rrb
 
     def plot(name: str, origin: str) -> Any:
         return rrb.TimeSeriesView(name=name, origin=origin, axis_x=whole_run_axis(),
                                   plot_legend=rrb.PlotLegend(corner="LeftTop"))  # fmt: skip
 
+    left: list[Any] = [rrb.Spatial2DView(name="camera", origin="/camera")]
+    if shapes:
+        left.append(rrb.Spatial3DView(name="rod in the pipe (near the injector)",
+                                      origin="/world",
+                                      eye_controls=pipe_eye(reach_m, inner_diameter_m)))  # fmt: skip
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(
-                rrb.Spatial2DView(name="camera", origin="/camera"),
-                rrb.Spatial3DView(
-                    name="rod in the pipe (near the injector)",
-                    origin="/world",
-                    eye_controls=pipe_eye(reach_m, inner_diameter_m),
-                ),
-            ),
+            rrb.Vertical(*left),
             rrb.Vertical(
                 plot("load cell: P (N) against time (s)", "/loadcell/force_n"),
                 plot("load cell: raw ADC counts against time (s)", "/loadcell/counts"),
@@ -434,6 +435,15 @@ def replay_blueprint(reach_m: float = 0.3, inner_diameter_m: float = 0.012) -> A
     )
 
 
+def replay_blueprint_for(reader: RecordingReader, snaps: list[Any] | None = None) -> Any:
+    """`replay_blueprint` framed on this recording's pipe and rod shapes."""
+    d_pipe = _number(reader.metadata.get("case", {}), "pipe.inner_diameter_m")
+    shapes = list(reader.rods()) if snaps is None else snaps
+    reach = max((float(np.max(s.centreline_m[0])) for s in shapes), default=0.3)
+    d = d_pipe if math.isfinite(d_pipe) else 0.012
+    return replay_blueprint(min(reach, 0.6), d, shapes=bool(shapes))
+
+
 def replay(
     recording: str | os.PathLike[str],
     rrd_path: str | os.PathLike[str] | None = None,
@@ -446,11 +456,8 @@ def replay(
     out = Path(rrd_path) if rrd_path is not None else src.with_suffix(".rrd")
     with RecordingReader(src) as reader:
         case_record = reader.metadata.get("case", {})
-        d_pipe = _number(case_record, "pipe.inner_diameter_m")
         snaps = list(reader.rods())
-        reach = max((float(np.max(s.centreline_m[0])) for s in snaps), default=0.3)
-        blueprint = replay_blueprint(min(reach, 0.6), d_pipe if math.isfinite(d_pipe) else 0.012)
-        log = Rerun(out, "lockup-replay", blueprint)
+        log = Rerun(out, "lockup-replay", replay_blueprint_for(reader, snaps))
         t0 = reader.start_ns
 
         def at(t_ns: Any) -> tuple[np.ndarray, np.ndarray]:

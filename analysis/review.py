@@ -299,6 +299,8 @@ def review_markers(a: pl.RunAnalysis, series: SimSeries | None, p_top_n: float) 
                 p = _curve_at(series.curve(), value)
                 color, shape, name = SIMULATION_RGBA, "up" if key == "l_h" else "down", source
             elif source == "theory":
+                if value > _data_reach_m(a, series):
+                    continue  # past every curve: in the table, not on the plot
                 p = theory.force_after_helix(min(value, 0.999 * th["l_l"]), th["EI"], th["w"],
                                              th["dr"], th["mu"])  # fmt: skip
                 color, shape = THEORY_RGBA, "up" if key == "l_h" else "down"
@@ -310,6 +312,12 @@ def review_markers(a: pl.RunAnalysis, series: SimSeries | None, p_top_n: float) 
             p = min(p, 0.97 * p_top_n) if math.isfinite(p) else 0.97 * p_top_n
             out.append(Marker(source, key, float(value), float(p), name, color, shape))
     return out
+
+
+def _data_reach_m(a: pl.RunAnalysis, series: SimSeries | None) -> float:
+    """The longest injection of the experiment and the simulation."""
+    sim = float(np.nanmax(series.length_m)) if series is not None and len(series.length_m) else 0.0
+    return max(a.injected_length_max_m, sim)
 
 
 def plot_top_n(a: pl.RunAnalysis, series: SimSeries | None) -> float:
@@ -470,7 +478,7 @@ def build_review(
         _log_experiment_rod(log, reader, a, at)
         exp_time = _log_experiment_force(log, reader, a, at)
         events = reader.events(a.run.start_ns, a.run.end_ns + 1)
-    _log_theory(log, a, exp_time)
+    _log_theory(log, a, exp_time, _data_reach_m(a, series))
     sim_time = _log_simulation(log, a, series) if series is not None else None
     markers = review_markers(a, series, p_top)
     _log_markers(log, markers, exp_time, sim_time, series)
@@ -596,10 +604,13 @@ def _log_experiment_force(
     return exp_time
 
 
-def _log_theory(log: Rerun, a: pl.RunAnalysis, exp_time: Callable[[Any], np.ndarray]) -> None:
-    """P against injected length from Eqs. 6 and 8, up to just before Eq. 9's lock-up."""
+def _log_theory(
+    log: Rerun, a: pl.RunAnalysis, exp_time: Callable[[Any], np.ndarray], reach_m: float
+) -> None:
+    """P against injected length from Eqs. 6 and 8, over the data, up to just before
+    Eq. 9's lock-up."""
     th = a.theory
-    l_top = min(a.injected_length_max_m + SIM_EXTRA_M, 0.999 * th["l_l"])
+    l_top = min(reach_m, 0.999 * th["l_l"])
     l_grid = np.arange(0.0, l_top, pl.BIN_M)
     p_grid = [theory.force_after_helix(x, th["EI"], th["w"], th["dr"], th["mu"]) for x in l_grid]
     log.scalars("/plots/P/theory", exp_time(l_grid), l_grid, np.asarray(p_grid) * MN,

@@ -59,8 +59,10 @@ def test_review_against_a_simulated_recording(recordings, tmp_path):
     assert temporal_rows(rows, timelines, "/plots/P/simulation") > 500
     # A marker per value of the table, named with it.
     markers = {e.rsplit("/", 1)[1] for e in rows if e.startswith("/plots/P/events/")}
+    reach = max(a.injected_length_max_m, float(review.simulation.length_m.max()))
     expected = {f"{src}_{key}" for src, col in review.columns().items()
-                for key in ("l_h", "l_l") if col.get(key) is not None}  # fmt: skip
+                for key in ("l_h", "l_l") if col.get(key) is not None
+                and (src != "theory" or col[key] <= reach)}  # fmt: skip  # theory past the data: table only
     assert markers == expected and "video_l_h" in markers and "simulation_l_h" in markers
     for marker in markers:
         assert temporal_rows(rows, timelines, f"/plots/P/events/{marker}") == 2
