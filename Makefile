@@ -32,16 +32,20 @@ test: sysdeps lint
 	$(BIN)/pytest $(PYTEST_ARGS); rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
 
-# The README's pictures of the review, looked at in rerun's own viewer under Xvfb: a
-# 3-run test on the virtual rig and a simulation of the same case, then every kind of .rrd
-# (review as it opens and at helical initiation, replay, comparison of the runs).
+# The README's pictures of the review, looked at in rerun's own viewer under Xvfb (about
+# 5 min on two cores): a 3-run test on the virtual rig and simulations of the same case
+# with seeds 0-2, then every kind of .rrd (the review as it opens and at helical
+# initiation, the replay at the first lock-up, the comparison of the runs and seeds).
 SHOTS = build/screenshots
 screenshots: $(STAMP)
 	rm -rf $(SHOTS) && mkdir -p $(SHOTS)
-	$(BIN)/lockup demo --runs 3 --output-dir $(SHOTS)
-	$(BIN)/lockup simulate -o $(SHOTS)/sim-D12.mcap
+	$(BIN)/lockup demo --runs 3 --speedup 1 --output-dir $(SHOTS)
+	for seed in 0 1 2; do \
+	  $(BIN)/lockup simulate --set numerics.seed=$$seed -o $(SHOTS)/sim-D12-seed$$seed.mcap || exit 1; \
+	done
 	$(BIN)/python -m analysis.screenshots --recording $$(ls $(SHOTS)/demo-*.mcap | head -1) \
-	  --sim $(SHOTS)/sim-D12.mcap --compare $(SHOTS)/sim-D12.mcap -o docs/images
+	  --sim $(SHOTS)/sim-D12-seed0.mcap --compare $(SHOTS)/sim-D12-seed*.mcap \
+	  --width 1280 -o docs/images
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'

@@ -347,6 +347,8 @@ class Layout:
     inner_diameter_m: float
     speed_m_s: float
     camera: bool = True
+    tab: str = "summary"
+    """Which of "summary" and "events" is in front below the plot."""
 
 
 def review_blueprint(layout: Layout | None = None) -> Any:
@@ -391,6 +393,7 @@ def review_blueprint(layout: Layout | None = None) -> Any:
                 rrb.Tabs(
                     rrb.TextDocumentView(name="summary", origin="/summary"),
                     rrb.TextLogView(name="events", origin="/events"),
+                    active_tab=1 if lay.tab == "events" else 0,
                 ),
                 row_shares=[3, 2],
             ),
@@ -415,6 +418,7 @@ class Review:
     simulation: SimSeries | None
     blueprint: Any = field(default=None, repr=False, compare=False)
     """The rerun blueprint the .rrd opens with."""
+    layout: Layout | None = None
 
     def columns(self) -> dict[str, dict[str, float | None]]:
         extra = {self.simulation.label: self.simulation.column()} if self.simulation else {}
@@ -489,7 +493,7 @@ def build_review(
     path = log.close()
     if spawn:
         open_viewer(path)
-    return Review(path, a, series, blueprint)
+    return Review(path, a, series, blueprint, layout)
 
 
 # ---------------------------------------------------------------------------------------

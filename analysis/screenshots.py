@@ -6,7 +6,7 @@ shows, at chosen moments.
     make screenshots          # a virtual-rig test and a simulation, then the above
 
 Per kind of .rrd: the review of a virtual-rig run as it opens (the end of the
-injection, lock-up) and cut at helical initiation, the replay at the first
+injection, lock-up), with its events log in front, and cut at helical initiation, the replay at the first
 lock-up, and the comparison of every run. A moment is chosen by logging a copy
 of the .rrd cut at that moment (the blueprint opens "following", i.e. at the end
 of the data). Needs `xvfb-run` (Debian: xvfb xauth mesa-vulkan-drivers
@@ -16,6 +16,7 @@ libgl1-mesa-dri) and the `rerun` executable of the rerun-sdk package.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import shutil
@@ -54,8 +55,10 @@ def screenshot(
     png: str | os.PathLike[str],
     size: tuple[int, int] = SIZE,
     timeout_s: float = 300.0,
+    blueprint: str | os.PathLike[str] | None = None,
 ) -> Path:
-    """Open `rrd` in a fresh viewer under Xvfb and save the window to `png`.
+    """Open `rrd` in a fresh viewer under Xvfb and save the window to `png`
+    (`blueprint`: an .rbl file to open it with instead of its own).
 
     The virtual screen is wider than the window so that the pointer (at the screen's
     centre) is off the window and no hover tooltip is drawn."""
@@ -68,7 +71,7 @@ def screenshot(
     cmd = [
         "xvfb-run", "-a", "-s", f"-screen 0 {4 * w + 200}x{h + 100}x24",
         str(_rerun_exe()), "--new", "--window-size", f"{w}x{h}", "--screenshot-to", str(out),
-        str(rrd),
+        str(rrd), *([str(blueprint)] if blueprint is not None else []),
     ]  # fmt: skip
     env = {**os.environ, "WINIT_X11_SCALE_FACTOR": "1"}
     try:
@@ -131,7 +134,7 @@ def review_screenshots(
     the comparison of the runs of `recording` and `compare`. Returns the PNGs."""
     from analysis.compare import write_comparison
     from analysis.replay import replay
-    from analysis.review import build_review
+    from analysis.review import build_review, review_blueprint
 
     out = Path(out_dir)
     with tempfile.TemporaryDirectory(dir=work_dir) as tmp:
@@ -139,6 +142,11 @@ def review_screenshots(
         shots: list[Path] = []
         review = build_review(recording, work / "review.rrd", sim=sim, simulate=sim is None)
         shots.append(screenshot(review.path, out / "review.png", size))
+        if review.layout is not None:
+            events = review_blueprint(dataclasses.replace(review.layout, tab="events"))
+            events.save("lockup-review", work / "events.rbl")
+            shots.append(screenshot(review.path, out / "review-events.png", size,
+                                    blueprint=work / "events.rbl"))  # fmt: skip
         a = review.analysis
         l_h = a.l_h_m or (review.simulation.l_h_m if review.simulation else None)
         if l_h is not None:

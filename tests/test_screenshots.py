@@ -40,7 +40,8 @@ def test_every_kind_of_rrd_in_the_real_viewer(tmp_path):
     make_recording(sim, view=None, source="simulation", l_end_m=0.85, seed=1)
     pngs = shots.review_screenshots(rig, sim, tmp_path / "png", compare=[sim], size=(960, 540))
     names = [p.name for p in pngs]
-    assert names == ["review.png", "review-helical.png", "replay.png", "compare.png"]
+    assert names == ["review.png", "review-events.png", "review-helical.png", "replay.png",
+                     "compare.png"]  # fmt: skip
     for p in pngs:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
     review = pngs[0]
@@ -51,7 +52,7 @@ def test_every_kind_of_rrd_in_the_real_viewer(tmp_path):
     assert _pixels_near(review, world, SIMULATION_RGBA) > 400
     camera = (0.0, 0.05, 0.5, 0.35)  # the frame with the simulated rod over it
     assert _pixels_near(review, camera, SIMULATION_RGBA) > 50
-    compare = pngs[3]
+    compare = pngs[4]
     for colour in RUN_COLOURS[:3]:  # two runs of the test and the simulation
         assert _pixels_near(compare, (0.0, 0.05, 1.0, 0.6), colour) > 200
 
