@@ -35,7 +35,7 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -444,19 +444,27 @@ def offline_run(
     t1_ns: int,
     *,
     snapshot_every_ns: int = 0,
+    snapshot_at_ns: Sequence[int] = (),
 ) -> OfflineRun:
     """The twin's physics driven by `length_m(t_ns)` from t0 to t1 on the same grid as
-    the live twin (the same motion gives the same force, step for step)."""
-    core = TwinCore(case, t0_ns, keep_snapshots_s=2 * GRID_NS * 1e-9)
+    the live twin (the same motion gives the same force, step for step); rod states
+    every `snapshot_every_ns` and at the times `snapshot_at_ns` (as the camera gets them)."""
+    core = TwinCore(case, t0_ns, keep_snapshots_s=3 * GRID_NS * 1e-9)
+    wanted = list(snapshot_at_ns)
+    if snapshot_every_ns:
+        wanted += range(t0_ns, t1_ns, snapshot_every_ns)
+    wanted.sort()
     snap_t: list[int] = []
     snaps: list[np.ndarray] = []
-    next_snap = t0_ns
+    k = 0
     while core.next_t_ns() <= t1_ns:
         core.step(length_m)
-        if snapshot_every_ns and core.t_ns >= next_snap:
-            snap_t.append(core.t_ns)
-            snaps.append(core.snapshots[-1][1])
-            next_snap += snapshot_every_ns
+        while k < len(wanted) and wanted[k] <= core.t_ns:
+            x = core.centreline_at(wanted[k])
+            if x is not None:
+                snap_t.append(wanted[k])
+                snaps.append(x)
+            k += 1
     return OfflineRun(
         np.frombuffer(core.bin_end_ns, dtype=np.int64).copy(),
         np.frombuffer(core.bin_p, dtype=np.float64).copy(),
@@ -540,7 +548,9 @@ class LiveTwin:
         self._worst_lag_s = 0.0  # since the last check
         self._reported_lag_s = 0.0  # the lag last reported (0: not lagging)
         self.max_lag_s = 0.0
-        self.engine_wall_s = 0.0
+        self.engine_wall_s = 0.0  # real seconds spent stepping
+        # (real s, rig now ns, engine ns, engine_wall_s) every 50 ms of rig time
+        self.progress: list[tuple[float, int, int, float]] = []
         self._contact_rod = -1  # the rod whose self-contact was reported
 
     # -- lifecycle ---------------------------------------------------------------------
@@ -649,6 +659,7 @@ class LiveTwin:
             lag = max(self._worst_lag_s, backlog)
             self._worst_lag_s = 0.0
         self.max_lag_s = max(self.max_lag_s, lag)
+        self.progress.append((time.monotonic(), now, core.t_ns, self.engine_wall_s))
         if lag > LAG_LIMIT_S and lag >= 2 * self._reported_lag_s:
             self._reported_lag_s = lag
             self._notify(
@@ -692,6 +703,20 @@ class LiveTwin:
         late = (self.clock.now_ns() - t_ns) * 1e-9
         self._worst_lag_s = max(self._worst_lag_s, late)
         return core
+
+    def wait_caught_up(self, t_ns: int, timeout_s: float) -> bool:
+        """Block until the engine has reached rig time t (True) or `timeout_s` real
+        seconds have passed or the engine stopped (False)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self.core is not None and self.core.t_ns < t_ns:
+                if self.error is not None or self._stop.is_set():
+                    return False
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(min(remaining, 0.05))
+        return True
 
     # -- ForcePhysics / FramePhysics ---------------------------------------------------------
     def ready_until_ns(self) -> int:

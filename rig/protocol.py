@@ -271,9 +271,28 @@ class ProtocolRun:
             self.event("safety_stop", reason)
         self.operator.show(f"SAFETY STOP: {reason}")
 
+    def _drain(self, timeout_s: float = 60.0) -> None:
+        """Let devices that lag the clock (the live twin) deliver up to now before the
+        recording closes, so a late stream is recorded in full, not cut."""
+        assert self.acq is not None
+        t_end = self.clock.now_ns()
+        deadline = time.monotonic() + timeout_s
+        for source in self.devices.notice_sources:
+            wait = getattr(source, "wait_caught_up", None)
+            if wait is not None:
+                wait(t_end, timeout_s)
+        while time.monotonic() < deadline and self.acq.fault is None:
+            recent = self.acq.force_recent
+            if recent and recent[-1][0] >= t_end - 10_000_000:
+                break
+            time.sleep(0.002)
+
     def _finish(self) -> dict[str, str]:
         sync: dict[str, str] = {}
         assert self.acq is not None
+        if self.devices.notice_sources:
+            with contextlib.suppress(Exception):
+                self._drain()
         with contextlib.suppress(Exception):
             self.acq.stop()
         with contextlib.suppress(Exception):

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from rig.clock import Clock
 from rig.config import RigConfig
 from rig.devices import RigDevices
+from rig.emulators.rig import EmulatedRig
 from rig.live_twin import EmulatorMotion, LiveTwin
 from sim.camera import CameraModel, render_frame
 from sim.engine import SimResult, simulate
@@ -151,22 +152,44 @@ def open_virtual_devices(
     """
     from rig.emulators.rig import open_emulated_devices
 
-    camera = camera_for(config) if config.camera.enabled else None
-    physics: SimulationPhysics | LiveTwin
     if live:
-        physics = LiveTwin(
-            rig_case(config), clock, camera, seed=seed, max_real_time_factor=max_real_time_factor
-        )
-    else:
-        if result is None:
-            result = simulate_for(config, progress=progress)
-        physics = SimulationPhysics(result, camera, seed=seed, progress=progress)
+        emu, _ = open_live_rig(config, clock, seed=seed, max_real_time_factor=max_real_time_factor)
+        return emu.devices
+    camera = camera_for(config) if config.camera.enabled else None
+    if result is None:
+        result = simulate_for(config, progress=progress)
+    physics = SimulationPhysics(result, camera, seed=seed, progress=progress)
     emu = open_emulated_devices(
         config, clock, physics, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
     )
     emu.devices.closers += [emu.grbl.close, emu.daq.close]
-    if isinstance(physics, LiveTwin):
-        physics.start(EmulatorMotion(emu.grbl, config.injector.master_axis, clock))
-        emu.devices.closers.append(physics.close)
-        emu.devices.notice_sources.append(physics)
     return emu.devices
+
+
+def open_live_rig(
+    config: RigConfig,
+    clock: Clock,
+    *,
+    seed: int = 0,
+    max_real_time_factor: float | None = None,
+) -> tuple[EmulatedRig, LiveTwin]:
+    """The virtual rig on the live twin, with the emulators and the twin exposed (tests,
+    benchmarks); `devices.close()` closes all of it."""
+    from rig.emulators.rig import open_emulated_devices
+
+    camera = camera_for(config) if config.camera.enabled else None
+    twin = LiveTwin(
+        rig_case(config), clock, camera, seed=seed, max_real_time_factor=max_real_time_factor
+    )
+    emu = open_emulated_devices(
+        config, clock, twin, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
+    )
+    emu.devices.closers += [emu.grbl.close, emu.daq.close]
+    try:
+        twin.start(EmulatorMotion(emu.grbl, config.injector.master_axis, clock))
+    except BaseException:
+        emu.devices.close()
+        raise
+    emu.devices.closers.append(twin.close)
+    emu.devices.notice_sources.append(twin)
+    return emu, twin

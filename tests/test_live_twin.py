@@ -1,0 +1,321 @@
+"""The live twin (issue 14): whole protocol runs on the virtual rig whose engine is stepped
+with the injector's actual motion, against offline runs of the same motion.
+
+A short case (D = 21.7 mm, 0.2 m/s, injection capped at 1 m) at a clock speed-up keeps each run
+a few seconds. The force channel is compared at the DAQ's true sample times (from its
+sequence numbers), so a lagging engine on a loaded machine delays the stream but cannot
+fail the comparison; the lag itself is what the throttled test checks.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from analysis.tracking import Tracker
+from rig.clock import Clock
+from rig.demo import demo_config
+from rig.live_twin import (
+    LAG_LIMIT_S,
+    EngineAdapter,
+    ReportedMotion,
+    offline_run,
+)
+from rig.protocol import ScriptedOperator, run_test
+from rig.virtual import camera_for, open_live_rig, rig_case
+from sim.engine import simulate
+from sim.recording import RecordingReader
+from sim.recording.simulated import visible_nodes
+
+SPEEDUP = 4.0
+MASTER = "Y"
+
+
+def _config(out, **extra):
+    return demo_config(21.7e-3, runs=1, output_dir=out).with_overrides({
+        "protocol.tare_s": 1.0,
+        "protocol.settle_s": 0.1,
+        "protocol.withdraw_speed_m_s": 0.2,
+        "case.injection.speed_m_s": 0.2,
+        "case.injection.target_length_m": 1.0,
+        "camera.width_px": 640,
+        "camera.height_px": 128,
+        "loadcell.stall_timeout_s": 30.0,  # a lagging engine delays the stream; it is reported
+        **extra,
+    })  # fmt: skip
+
+
+def _wait_until(predicate, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError("condition not met")
+        time.sleep(0.001)
+
+
+class Run:
+    """One protocol test on the live twin, with a scenario acting on the injector."""
+
+    def __init__(self, out, scenario=None, **extra):
+        self.config = _config(out, **extra)
+        self.clock = Clock(speedup=SPEEDUP)
+        self.emu, self.twin = open_live_rig(self.config, self.clock)
+        self.marks: dict[str, int] = {}
+        self.error: BaseException | None = None
+        thread = None
+        if scenario is not None:
+            thread = threading.Thread(target=self._scenario, args=(scenario,), daemon=True)
+            thread.start()
+        try:
+            self.result = run_test(self.config, self.emu.devices, ScriptedOperator())
+        finally:
+            self.emu.devices.close()
+        if thread is not None:
+            thread.join(5.0)
+        if self.error is not None:
+            raise self.error
+        self.case = self.twin.case
+        with RecordingReader(self.result.path) as r:
+            self.force = r.force()
+            self.events = {e.kind: e for e in r.events()}
+            self.all_events = list(r.events())
+            self.frames = list(r.frames())
+        self.t_true = self.emu.daq.sample_time_ns(self.force.seq.astype(np.int64))
+        self.offline = offline_run(
+            self.case,
+            self.twin.motion.length_m,
+            self.twin.core.t0_ns,
+            int(self.t_true[-1]) + 2_000_000,
+            snapshot_at_ns=[fr.device_t_ns for fr in self.frames]
+            + [m + d for m in self.marks.values() for d in (0, 300_000_000)],
+        )
+
+    def length(self, t_ns) -> float:
+        return self.emu.grbl.axis_mm(MASTER, int(t_ns)) * 1e-3
+
+    def _scenario(self, fn) -> None:
+        try:
+            fn(self)
+        except BaseException as exc:  # surfaced by the test
+            self.error = exc
+
+    def wait_length(self, length_m: float) -> None:
+        _wait_until(lambda: self.length(self.clock.now_ns()) > length_m)
+
+    def wait_rig_s(self, rig_s: float) -> None:
+        end = self.clock.now_ns() + int(rig_s * 1e9)
+        _wait_until(lambda: self.clock.now_ns() >= end)
+
+    # -- the comparison with the offline run -------------------------------------------
+    def force_errors(self, bin_m: float = 0.01, bin_s: float = 0.05):
+        """rms over 1 cm bins of injected length (injection, withdrawal) and over 50 ms
+        bins of time of (recorded - offline) bin means, mN."""
+        rec = self.force.force_n
+        sim = self.offline.force_at(self.t_true)
+        t = self.t_true
+        t_in, t_out = self.events["inject_start"].t_ns, self.events["withdraw_start"].t_ns
+        t_end = self.events["run_end"].t_ns
+        lengths = np.array([self.length(x) for x in t[::10]])
+        lengths = np.interp(t, t[::10], lengths)
+
+        def rms(mask, key, width):
+            keys = np.floor(key[mask] / width).astype(np.int64)
+            d = rec[mask] - sim[mask]
+            _, inv, counts = np.unique(keys, return_inverse=True, return_counts=True)
+            means = np.bincount(inv, d) / counts
+            return float(np.sqrt(np.mean(means[counts >= 10] ** 2)) * 1e3)
+
+        inject = (t >= t_in) & (t < t_out)
+        withdraw = (t >= t_out) & (t < t_end)
+        return (
+            rms(inject, lengths, bin_m),
+            rms(withdraw, lengths, bin_m),
+            rms(t >= t_in, (t - t_in) * 1e-9, bin_s),
+        )
+
+    def speed_m_s(self, t_ns: int, dt_s: float = 0.02) -> float:
+        dt = int(dt_s * 1e9)
+        return (self.length(t_ns + dt) - self.length(t_ns - dt)) / (2 * dt_s)
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory):
+    return tmp_path_factory.mktemp("live")
+
+
+@pytest.fixture(scope="module")
+def plain(out):
+    return Run(out)
+
+
+def _hold(run: Run) -> None:
+    run.wait_length(0.35)
+    run.marks["hold"] = run.clock.now_ns()
+    run.emu.devices.injector.hold()
+    _wait_until(lambda: run.emu.grbl.state == "Hold:0")
+    run.marks["stopped"] = run.clock.now_ns()
+    run.wait_rig_s(0.5)
+    run.marks["resume"] = run.clock.now_ns()
+    run.emu.devices.injector.driver.resume()
+
+
+def _slow_down(run: Run) -> None:
+    run.wait_length(0.3)
+    run.marks["override"] = run.clock.now_ns()
+    for _ in range(5):  # feed override -50 %: 0.2 -> 0.1 m/s
+        run.emu.devices.injector.driver.realtime(b"\x92")
+
+
+@pytest.fixture(scope="module")
+def held(out):
+    return Run(out, _hold)
+
+
+@pytest.fixture(scope="module")
+def slowed(out):
+    return Run(out, _slow_down)
+
+
+def test_engine_adapter_reproduces_simulate_at_constant_speed(tmp_path):
+    case = rig_case(_config(tmp_path))
+    sim = simulate(case)
+    eng = EngineAdapter(case)
+    v = case.injection.speed_m_s
+    off = offline_run(case, lambda t: eng.l_start_m + v * t * 1e-9, 0, int(sim.t_s[-1] * 1e9))
+    t = (sim.t_s * 1e9).astype(np.int64)
+    before = sim.injected_length_m < (sim.events.l_h_m or 0.0)
+    assert before.sum() > 1000
+    np.testing.assert_allclose(off.force_at(t)[before], sim.force_n[before], atol=1e-4)
+
+
+def test_whole_protocol_force_matches_the_offline_run(plain):
+    (outcome,) = plain.result.runs
+    for kind in ("tare_done", "inject_start", "withdraw_start", "run_end"):
+        assert kind in plain.events
+    assert outcome.stop_reason in ("lockup", "target_reached")
+    assert plain.events["tare_done"].value == pytest.approx(0.15, abs=0.002)
+    assert plain.force.dropped_samples() == 0
+    # the injection went past helical initiation into the runaway (the twin's physics)
+    assert plain.force.force_n.max() > 0.1
+    inject, withdraw, timed = plain.force_errors()
+    assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
+    # withdrawal: the rod slides back out in tension (P < 0), Eq. 6 with the motion's sign
+    t_out = plain.events["withdraw_start"].t_ns
+    sliding = (plain.t_true > t_out + 1e9) & (plain.t_true < plain.events["run_end"].t_ns - 1e9)
+    assert np.median(plain.offline.force_at(plain.t_true[sliding])) < -0.005
+
+
+def test_feed_hold_holds_the_rod_and_the_force_relaxes_without_a_jump(held):
+    hold, resume = held.marks["hold"], held.marks["resume"]
+    assert held.speed_m_s(resume - 100_000_000) == pytest.approx(0.0, abs=1e-6)
+    inject, withdraw, timed = held.force_errors()
+    assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
+    # during the hold: the rod stays, P relaxes smoothly from its moving value (10 ms
+    # means from before the hold to the resume never step by more than 5 mN)
+    stop = held.marks["stopped"]  # the deceleration is over
+    span = (held.offline.t_ns > hold - 100_000_000) & (held.offline.t_ns < resume)
+    means = held.offline.force_n[span][: span.sum() // 10 * 10].reshape(-1, 10).mean(axis=1)
+    assert len(means) > 50
+    assert np.max(np.abs(np.diff(means))) < 0.005
+    p = held.offline.force_n[(held.offline.t_ns > stop) & (held.offline.t_ns < resume)]
+    # it settles within what static friction can hold (the straight rod at rest, Eq. 6)
+    case = held.case
+    mu_w_l = case.friction.mu_static_axial * case.rod.weight_per_length * held.length(stop)
+    assert np.ptp(p[-100:]) < 0.002
+    assert abs(p[-1]) < 1.2 * mu_w_l
+    assert held.length(resume) - held.length(stop) == pytest.approx(0.0, abs=1e-7)
+    states = dict(zip(held.offline.snapshot_t_ns.tolist(), held.offline.centreline_m))
+    tip_stop, tip_resume = states[stop][0, -1], states[resume][0, -1]
+    assert abs(tip_resume - tip_stop) < 1e-3
+
+
+def test_speed_change_follows_the_controller(slowed):
+    t = slowed.marks["override"]
+    assert slowed.speed_m_s(t - 200_000_000) == pytest.approx(0.2, rel=1e-3)
+    assert slowed.speed_m_s(t + 400_000_000) == pytest.approx(0.1, rel=1e-3)
+    inject, withdraw, timed = slowed.force_errors()
+    assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
+
+
+def test_frames_show_the_simulated_rod_on_the_way_in_and_out(plain):
+    cam = camera_for(plain.config)
+    r = plain.case.rod.radius_m
+    empty = plain.twin.renderer.render(None)
+    tracker = Tracker.from_background_frames(
+        [empty], plain.case.pipe.inner_diameter_m, rod_diameter_m=plain.case.rod.diameter_m,
+        nominal=cam,
+    )  # fmt: skip
+    t_out = plain.events["withdraw_start"].t_ns
+    by_t = dict(zip(plain.offline.snapshot_t_ns.tolist(), plain.offline.centreline_m))
+    phases = {"in": [], "out": []}
+    for fr in plain.frames:
+        length = plain.length(fr.device_t_ns)
+        if not 0.1 < length < 0.9:
+            continue
+        phases["in" if fr.device_t_ns < t_out else "out"].append(fr)
+    amplitude = {}
+    for phase, frames in phases.items():
+        assert len(frames) > 20
+        errors, amp = [], []
+        for fr in [frames[i] for i in np.linspace(0, len(frames) - 1, 8).astype(int)]:
+            x = by_t[fr.device_t_ns]
+            prof = tracker.track(fr.image)
+            u, v_mid, _ = cam.project_tube(visible_nodes(x), r)
+            cols = np.arange(len(prof.centre_row_px))
+            inside = (cols > u.min() + 2) & (cols < u.max() - 2) & prof.valid
+            errors.append(prof.centre_row_px[inside] - np.interp(cols[inside], u, v_mid))
+            amp.append(np.ptp(v_mid))
+        err = np.concatenate(errors)
+        assert len(err) > 1000
+        assert np.max(np.abs(err)) < 1.0
+        amplitude[phase] = amp
+    # on the way out the buckled rod unwinds: the last frames show it straighter
+    assert amplitude["out"][-1] < amplitude["out"][0]
+
+
+def test_lag_is_reported_when_the_engine_is_throttled(tmp_path):
+    config = _config(tmp_path, **{"case.injection.target_length_m": 0.1})
+    clock = Clock(speedup=2.0)
+    emu, twin = open_live_rig(config, clock, max_real_time_factor=0.5)
+    try:
+        result = run_test(config, emu.devices, ScriptedOperator())
+    finally:
+        emu.devices.close()
+    with RecordingReader(result.path) as r:
+        lags = [e for e in r.events() if e.kind == "twin_lag"]
+    assert lags, "no twin_lag event although the engine ran at half real time at 2x"
+    values = [e.value for e in lags]
+    assert values[0] > LAG_LIMIT_S
+    assert values == sorted(values)  # reported again as it doubles
+    assert twin.max_lag_s >= values[-1]
+
+
+def test_reported_positions_give_the_motion(tmp_path):
+    """Genuine firmware: the twin follows the machine positions the driver receives."""
+    config = _config(tmp_path, **{"camera.enabled": False})
+    clock = Clock(speedup=SPEEDUP)
+    emu, _ = open_live_rig(config, clock)
+    try:
+        motion = ReportedMotion(emu.devices.injector.driver, MASTER)
+        inj = emu.devices.injector
+        inj.move(0.2, 0.2)
+        t0 = clock.now_ns()
+
+        def poll() -> bool:
+            st = inj.status()
+            motion.poll()
+            return st.state == "Idle" and clock.now_ns() > t0 + 500_000_000
+
+        _wait_until(poll)
+        t_end = motion.known_until_ns()
+        ts = np.linspace(t0 + 50_000_000, t_end - 50_000_000, 200).astype(np.int64)
+        reported = np.array([motion.length_m(int(t)) for t in ts])
+        true = np.array([emu.grbl.axis_mm(MASTER, int(t)) * 1e-3 for t in ts])
+    finally:
+        emu.devices.close()
+    # stamped mid round trip: within a fraction of a millimetre at 0.2 m/s
+    assert np.max(np.abs(reported - true)) < 5e-4
+    assert true.max() > 0.15
