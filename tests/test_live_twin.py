@@ -262,12 +262,16 @@ def test_frames_show_the_simulated_rod_on_the_way_in_and_out(plain):
         errors, amp = [], []
         for fr in [frames[i] for i in np.linspace(0, len(frames) - 1, 8).astype(int)]:
             x = by_t[fr.device_t_ns]
+            nodes = visible_nodes(x)
+            if np.any(np.diff(nodes[0]) <= 0):
+                continue  # the rod doubles back in view: one centre per column cannot say
             prof = tracker.track(fr.image)
-            u, v_mid, _ = cam.project_tube(visible_nodes(x), r)
+            u, v_mid, _ = cam.project_tube(nodes, r)
             cols = np.arange(len(prof.centre_row_px))
             inside = (cols > u.min() + 2) & (cols < u.max() - 2) & prof.valid
             errors.append(prof.centre_row_px[inside] - np.interp(cols[inside], u, v_mid))
             amp.append(np.ptp(v_mid))
+        assert len(errors) >= 5
         err = np.concatenate(errors)
         assert len(err) > 1000
         assert np.max(np.abs(err)) < 1.0
@@ -304,8 +308,11 @@ def test_reported_positions_give_the_motion(tmp_path):
         inj.move(0.2, 0.2)
         t0 = clock.now_ns()
 
+        rtt = []
+
         def poll() -> bool:
             st = inj.status()
+            rtt.append(st.round_trip_ns)
             motion.poll()
             return st.state == "Idle" and clock.now_ns() > t0 + 500_000_000
 
@@ -316,6 +323,9 @@ def test_reported_positions_give_the_motion(tmp_path):
         true = np.array([emu.grbl.axis_mm(MASTER, int(t)) * 1e-3 for t in ts])
     finally:
         emu.devices.close()
-    # stamped mid round trip: within a fraction of a millimetre at 0.2 m/s
-    assert np.max(np.abs(reported - true)) < 5e-4
+    # a report is stamped mid round trip: off by at most half of it at 0.2 m/s (under
+    # load a round trip takes many ms of rig time); typically a fraction of a millimetre
+    err = np.abs(reported - true)
+    assert np.max(err) < 0.2 * max(rtt) * 1e-9 / 2 + 1e-4
+    assert np.median(err) < 3e-4
     assert true.max() > 0.15
