@@ -42,7 +42,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from rig.clock import Clock
-from sim.camera import CameraModel, render_frame
+from sim.camera import CameraModel, Lighting, rod_coverage, static_scene
 from sim.errors import SimulationError
 from sim.model import Case
 from sim.recording.simulated import visible_nodes
@@ -476,36 +476,63 @@ def offline_run(
 
 # -- the camera's renderer --------------------------------------------------------------
 class FrameRenderer:
-    """The shared camera model's picture of a centreline; the sensor noise comes from a
-    pre-drawn field read at a random offset per frame (drawing 330 k Gaussian numbers
-    per frame would cost half the rendering)."""
+    """`sim.camera.render_frame`'s picture of a centreline, made cheaper for 120 frames
+    per real second: the blurred empty pipe is computed once and only the rows the rod
+    covers (plus the blur's reach) are re-blurred, which gives the same pixels; the
+    sensor noise comes from a pre-drawn field read at a random offset per frame
+    (drawing 330 k Gaussian numbers per frame cost half the rendering)."""
+
+    BLUR_PX = 1.0  # render_frame's default
+    NOISE_DN = 2.0  # render_frame's default
+    MARGIN_ROWS = 10  # > twice the reach of OpenCV's kernel for sigma 1 (4 px)
 
     def __init__(self, camera: CameraModel, rod_diameter_m: float, seed: int = 0) -> None:
+        import cv2
+
+        self._cv2 = cv2
         self.camera = camera
         self.d = rod_diameter_m
+        self.lighting = Lighting()
         self.rng = np.random.default_rng(seed)
+        self._scene = static_scene(camera, self.lighting)
+        self._empty = self._blur(self._scene)
         size = camera.width_px * camera.height_px
-        self._noise = (self.rng.standard_normal(2 * size, dtype=np.float32) * 2.0).astype(
+        self._noise = (self.rng.standard_normal(2 * size, dtype=np.float32) * self.NOISE_DN).astype(
             np.float32
         )
-        self._clean_empty = render_frame(camera, None, self.d, self.rng, noise=0.0)
 
-    def _noisy(self, clean: np.ndarray) -> np.ndarray:
-        size = clean.size
-        off = int(self.rng.integers(0, len(self._noise) - size))
-        out = clean.astype(np.float32) + self._noise[off : off + size].reshape(clean.shape)
-        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    def _blur(self, image: np.ndarray) -> np.ndarray:
+        return self._cv2.GaussianBlur(
+            image, (0, 0), sigmaX=self.BLUR_PX, borderType=self._cv2.BORDER_REFLECT
+        )
 
-    def render(self, centreline_m: np.ndarray | None) -> np.ndarray:
+    def clean(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        """The noise-free picture (float32 grey levels)."""
         nodes = None if centreline_m is None else visible_nodes(centreline_m)
         if nodes is None:
-            return self._noisy(self._clean_empty)
-        return self._noisy(render_frame(self.camera, nodes, self.d, self.rng, noise=0.0))
+            return self._empty
+        cover = rod_coverage(self.camera, nodes, self.d)
+        rows = np.flatnonzero(cover.any(axis=1))
+        if rows.size == 0:
+            return self._empty
+        h, m = cover.shape[0], self.MARGIN_ROWS
+        r0, r1 = max(int(rows[0]) - m, 0), min(int(rows[-1]) + m + 1, h)
+        crop = self._scene[r0:r1] * (1.0 - self.lighting.rod_opacity * cover[r0:r1]).astype(
+            np.float32
+        )
+        blurred = self._blur(crop)
+        i0 = r0 if r0 == 0 else r0 + m // 2  # rows near a cut edge are taken from the
+        i1 = r1 if r1 == h else r1 - m // 2  # empty pipe, which the rod does not reach
+        out = self._empty.copy()
+        out[i0:i1] = blurred[i0 - r0 : i1 - r0]
+        return out
 
-    def render_clean(self, centreline_m: np.ndarray | None) -> np.ndarray:
-        """Without noise (uint8), for tests."""
-        nodes = None if centreline_m is None else visible_nodes(centreline_m)
-        return render_frame(self.camera, nodes, self.d, self.rng, noise=0.0)
+    def render(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        """A camera frame (uint8), with sensor noise."""
+        clean = self.clean(centreline_m)
+        off = int(self.rng.integers(0, len(self._noise) - clean.size))
+        out = clean + self._noise[off : off + clean.size].reshape(clean.shape)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 # -- the live twin ----------------------------------------------------------------------

@@ -21,11 +21,13 @@ from rig.demo import demo_config
 from rig.live_twin import (
     LAG_LIMIT_S,
     EngineAdapter,
+    FrameRenderer,
     ReportedMotion,
     offline_run,
 )
 from rig.protocol import ScriptedOperator, run_test
 from rig.virtual import camera_for, open_live_rig, rig_case
+from sim.camera import render_frame
 from sim.engine import simulate
 from sim.recording import RecordingReader
 from sim.recording.simulated import visible_nodes
@@ -278,6 +280,23 @@ def test_frames_show_the_simulated_rod_on_the_way_in_and_out(plain):
         amplitude[phase] = amp
     # on the way out the buckled rod unwinds: the last frames show it straighter
     assert amplitude["out"][-1] < amplitude["out"][0]
+
+
+def test_frame_renderer_draws_what_the_camera_model_draws(tmp_path):
+    config = _config(tmp_path)
+    cam = camera_for(config)
+    renderer = FrameRenderer(cam, config.case.rod.diameter_m)
+    x = np.zeros((3, 60))
+    x[0] = np.linspace(-0.005, 0.35, 60)
+    x[1] = 0.004 * np.sin(x[0] * 40)
+    x[2] = -0.009 + 0.003 * np.cos(x[0] * 25)
+    rng = np.random.default_rng(0)
+    for nodes in (x, None):
+        reference = render_frame(cam, nodes, config.case.rod.diameter_m, rng, noise=0.0)
+        mine = np.clip(np.rint(renderer.clean(nodes)), 0, 255).astype(np.uint8)
+        assert np.max(np.abs(mine.astype(int) - reference.astype(int))) <= 1
+    noisy = renderer.render(x).astype(float) - renderer.clean(x)
+    assert np.std(noisy) == pytest.approx(FrameRenderer.NOISE_DN, rel=0.1)
 
 
 def test_lag_is_reported_when_the_engine_is_throttled(tmp_path):
