@@ -55,8 +55,9 @@ LAG_LIMIT_S = 0.05
 """A device waiting for an engine more than this far (rig s) behind the clock is
 reported: 1 cm of injection at 0.2 m/s, 3 camera frames."""
 
-SNAPSHOT_KEEP_S = 1.0
-"""Rod states kept for the camera (rig seconds back from the engine's time)."""
+SNAPSHOT_KEEP_S = 2.0
+"""Rod states kept for the camera (rig seconds back from the engine's time); a camera
+further behind gets no picture of the rod, and the twin says so."""
 
 REST_LENGTH_M = 1e-4
 """Injected length below which the rod counts as fully withdrawn."""
@@ -570,7 +571,7 @@ class LiveTwin:
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._waiting = 0
+        self._frames_missed = 0
         self._last_read_real = -math.inf  # when a device last asked (time.monotonic)
         self._worst_lag_s = 0.0  # since the last check
         self._reported_lag_s = 0.0  # the lag last reported (0: not lagging)
@@ -710,22 +711,18 @@ class LiveTwin:
         if core.t_ns >= t_ns:
             return core
         deadline = time.monotonic() + self.wait_timeout_s
-        self._waiting += 1
-        try:
-            while core.t_ns < t_ns:
-                if self.error is not None:
-                    raise SimulationError(f"live twin stopped: {self.error}")
-                if self._stop.is_set():
-                    raise SimulationError("live twin closed")
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise SimulationError(
-                        f"live twin {self.wait_timeout_s:g} s (real) behind: engine at "
-                        f"{(core.t_ns - core.t0_ns) * 1e-9:.3f} s"
-                    )
-                self._cond.wait(min(remaining, 0.05))
-        finally:
-            self._waiting -= 1
+        while core.t_ns < t_ns:
+            if self.error is not None:
+                raise SimulationError(f"live twin stopped: {self.error}")
+            if self._stop.is_set():
+                raise SimulationError("live twin closed")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SimulationError(
+                    f"live twin {self.wait_timeout_s:g} s (real) behind: engine at "
+                    f"{(core.t_ns - core.t0_ns) * 1e-9:.3f} s"
+                )
+            self._cond.wait(min(remaining, 0.05))
         self._last_read_real = time.monotonic()
         late = (self.clock.now_ns() - t_ns) * 1e-9
         self._worst_lag_s = max(self._worst_lag_s, late)
@@ -760,5 +757,19 @@ class LiveTwin:
         if self.renderer is None:
             return None
         with self._cond:
-            x = self._wait_for(t_ns).centreline_at(t_ns)
+            core = self._wait_for(t_ns)
+            x = core.centreline_at(t_ns)
+            missed = x is None and core.rods > 0
+        if missed:  # the camera is more than SNAPSHOT_KEEP_S behind the engine
+            if not self._frames_missed:
+                self._notify(
+                    Notice(
+                        self.clock.now_ns(),
+                        "note",
+                        f"live twin: the camera fell more than {SNAPSHOT_KEEP_S:g} s behind; "
+                        "its frames show no rod until it catches up",
+                    )
+                )
+            self._frames_missed += 1
+            return None
         return self.renderer.render(x)

@@ -31,7 +31,7 @@ from rig.clock import Clock
 from rig.config import RigConfig
 from rig.devices import RigDevices
 from rig.emulators.rig import EmulatedRig
-from rig.live_twin import EmulatorMotion, LiveTwin
+from rig.live_twin import EmulatorMotion, LiveTwin, ReportedMotion
 from sim.camera import CameraModel, render_frame
 from sim.engine import SimResult, simulate
 from sim.model import Case
@@ -172,9 +172,15 @@ def open_live_rig(
     *,
     seed: int = 0,
     max_real_time_factor: float | None = None,
+    motion: str = "emulator",
 ) -> tuple[EmulatedRig, LiveTwin]:
     """The virtual rig on the live twin, with the emulators and the twin exposed (tests,
-    benchmarks); `devices.close()` closes all of it."""
+    benchmarks); `devices.close()` closes all of it.
+
+    motion: "emulator" (the GRBL emulator's motion model) or "reported" (the machine
+    positions in the status reports the rig's driver receives, as with genuine GRBL
+    firmware as the controller: a composition with a real controller starts the twin
+    with `ReportedMotion(devices.injector.driver, master_axis)` the same way)."""
     from rig.emulators.rig import open_emulated_devices
 
     camera = camera_for(config) if config.camera.enabled else None
@@ -185,8 +191,14 @@ def open_live_rig(
         config, clock, twin, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
     )
     emu.devices.closers += [emu.grbl.close, emu.daq.close]
+    axis = config.injector.master_axis
     try:
-        twin.start(EmulatorMotion(emu.grbl, config.injector.master_axis, clock))
+        if motion == "emulator":
+            twin.start(EmulatorMotion(emu.grbl, axis, clock))
+        elif motion == "reported":
+            twin.start(ReportedMotion(emu.devices.injector.driver, axis))
+        else:
+            raise ValueError(f"motion = {motion!r}: allowed values emulator, reported")
     except BaseException:
         emu.devices.close()
         raise

@@ -61,10 +61,10 @@ def _wait_until(predicate, timeout_s=60.0):
 class Run:
     """One protocol test on the live twin, with a scenario acting on the injector."""
 
-    def __init__(self, out, scenario=None, **extra):
+    def __init__(self, out, scenario=None, motion="emulator", **extra):
         self.config = _config(out, **extra)
         self.clock = Clock(speedup=SPEEDUP)
-        self.emu, self.twin = open_live_rig(self.config, self.clock)
+        self.emu, self.twin = open_live_rig(self.config, self.clock, motion=motion)
         self.marks: dict[str, int] = {}
         self.error: BaseException | None = None
         thread = None
@@ -314,6 +314,18 @@ def test_lag_is_reported_when_the_engine_is_throttled(tmp_path):
     assert values[0] > LAG_LIMIT_S
     assert values == sorted(values)  # reported again as it doubles
     assert twin.max_lag_s >= values[-1]
+
+
+def test_whole_protocol_on_reported_positions(out):
+    """Genuine firmware as the controller: the twin driven by the reported positions."""
+    run = Run(out, motion="reported", **{"case.injection.target_length_m": 0.6})
+    assert run.twin.max_lag_s < 5.0
+    inject, withdraw, timed = run.force_errors()
+    assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
+    # the twin went in and out with the reported motion (its stamps: the next test)
+    t = run.t_true[:: max(1, len(run.t_true) // 200)]
+    reported = np.array([run.twin.motion.length_m(int(x)) for x in t])
+    assert reported.max() > 0.55 and reported[-1] < 1e-3
 
 
 def test_reported_positions_give_the_motion(tmp_path):
