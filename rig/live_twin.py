@@ -35,14 +35,14 @@ import contextlib
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
 from rig.clock import Clock
-from sim.camera import CameraModel, render_frame
+from sim.camera import CameraModel, Lighting, rod_coverage, static_scene
 from sim.errors import SimulationError
 from sim.model import Case
 from sim.recording.simulated import visible_nodes
@@ -55,8 +55,9 @@ LAG_LIMIT_S = 0.05
 """A device waiting for an engine more than this far (rig s) behind the clock is
 reported: 1 cm of injection at 0.2 m/s, 3 camera frames."""
 
-SNAPSHOT_KEEP_S = 1.0
-"""Rod states kept for the camera (rig seconds back from the engine's time)."""
+SNAPSHOT_KEEP_S = 2.0
+"""Rod states kept for the camera (rig seconds back from the engine's time); a camera
+further behind gets no picture of the rod, and the twin says so."""
 
 REST_LENGTH_M = 1e-4
 """Injected length below which the rod counts as fully withdrawn."""
@@ -444,19 +445,27 @@ def offline_run(
     t1_ns: int,
     *,
     snapshot_every_ns: int = 0,
+    snapshot_at_ns: Sequence[int] = (),
 ) -> OfflineRun:
     """The twin's physics driven by `length_m(t_ns)` from t0 to t1 on the same grid as
-    the live twin (the same motion gives the same force, step for step)."""
-    core = TwinCore(case, t0_ns, keep_snapshots_s=2 * GRID_NS * 1e-9)
+    the live twin (the same motion gives the same force, step for step); rod states
+    every `snapshot_every_ns` and at the times `snapshot_at_ns` (as the camera gets them)."""
+    core = TwinCore(case, t0_ns, keep_snapshots_s=3 * GRID_NS * 1e-9)
+    wanted = list(snapshot_at_ns)
+    if snapshot_every_ns:
+        wanted += range(t0_ns, t1_ns, snapshot_every_ns)
+    wanted.sort()
     snap_t: list[int] = []
     snaps: list[np.ndarray] = []
-    next_snap = t0_ns
+    k = 0
     while core.next_t_ns() <= t1_ns:
         core.step(length_m)
-        if snapshot_every_ns and core.t_ns >= next_snap:
-            snap_t.append(core.t_ns)
-            snaps.append(core.snapshots[-1][1])
-            next_snap += snapshot_every_ns
+        while k < len(wanted) and wanted[k] <= core.t_ns:
+            x = core.centreline_at(wanted[k])
+            if x is not None:
+                snap_t.append(wanted[k])
+                snaps.append(x)
+            k += 1
     return OfflineRun(
         np.frombuffer(core.bin_end_ns, dtype=np.int64).copy(),
         np.frombuffer(core.bin_p, dtype=np.float64).copy(),
@@ -468,36 +477,63 @@ def offline_run(
 
 # -- the camera's renderer --------------------------------------------------------------
 class FrameRenderer:
-    """The shared camera model's picture of a centreline; the sensor noise comes from a
-    pre-drawn field read at a random offset per frame (drawing 330 k Gaussian numbers
-    per frame would cost half the rendering)."""
+    """`sim.camera.render_frame`'s picture of a centreline, made cheaper for 120 frames
+    per real second: the blurred empty pipe is computed once and only the rows the rod
+    covers (plus the blur's reach) are re-blurred, which gives the same pixels; the
+    sensor noise comes from a pre-drawn field read at a random offset per frame
+    (drawing 330 k Gaussian numbers per frame cost half the rendering)."""
+
+    BLUR_PX = 1.0  # render_frame's default
+    NOISE_DN = 2.0  # render_frame's default
+    MARGIN_ROWS = 10  # > twice the reach of OpenCV's kernel for sigma 1 (4 px)
 
     def __init__(self, camera: CameraModel, rod_diameter_m: float, seed: int = 0) -> None:
+        import cv2
+
+        self._cv2 = cv2
         self.camera = camera
         self.d = rod_diameter_m
+        self.lighting = Lighting()
         self.rng = np.random.default_rng(seed)
+        self._scene = static_scene(camera, self.lighting)
+        self._empty = self._blur(self._scene)
         size = camera.width_px * camera.height_px
-        self._noise = (self.rng.standard_normal(2 * size, dtype=np.float32) * 2.0).astype(
+        self._noise = (self.rng.standard_normal(2 * size, dtype=np.float32) * self.NOISE_DN).astype(
             np.float32
         )
-        self._clean_empty = render_frame(camera, None, self.d, self.rng, noise=0.0)
 
-    def _noisy(self, clean: np.ndarray) -> np.ndarray:
-        size = clean.size
-        off = int(self.rng.integers(0, len(self._noise) - size))
-        out = clean.astype(np.float32) + self._noise[off : off + size].reshape(clean.shape)
-        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    def _blur(self, image: np.ndarray) -> np.ndarray:
+        return self._cv2.GaussianBlur(
+            image, (0, 0), sigmaX=self.BLUR_PX, borderType=self._cv2.BORDER_REFLECT
+        )
 
-    def render(self, centreline_m: np.ndarray | None) -> np.ndarray:
+    def clean(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        """The noise-free picture (float32 grey levels)."""
         nodes = None if centreline_m is None else visible_nodes(centreline_m)
         if nodes is None:
-            return self._noisy(self._clean_empty)
-        return self._noisy(render_frame(self.camera, nodes, self.d, self.rng, noise=0.0))
+            return self._empty
+        cover = rod_coverage(self.camera, nodes, self.d)
+        rows = np.flatnonzero(cover.any(axis=1))
+        if rows.size == 0:
+            return self._empty
+        h, m = cover.shape[0], self.MARGIN_ROWS
+        r0, r1 = max(int(rows[0]) - m, 0), min(int(rows[-1]) + m + 1, h)
+        crop = self._scene[r0:r1] * (1.0 - self.lighting.rod_opacity * cover[r0:r1]).astype(
+            np.float32
+        )
+        blurred = self._blur(crop)
+        i0 = r0 if r0 == 0 else r0 + m // 2  # rows near a cut edge are taken from the
+        i1 = r1 if r1 == h else r1 - m // 2  # empty pipe, which the rod does not reach
+        out = self._empty.copy()
+        out[i0:i1] = blurred[i0 - r0 : i1 - r0]
+        return out
 
-    def render_clean(self, centreline_m: np.ndarray | None) -> np.ndarray:
-        """Without noise (uint8), for tests."""
-        nodes = None if centreline_m is None else visible_nodes(centreline_m)
-        return render_frame(self.camera, nodes, self.d, self.rng, noise=0.0)
+    def render(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        """A camera frame (uint8), with sensor noise."""
+        clean = self.clean(centreline_m)
+        off = int(self.rng.integers(0, len(self._noise) - clean.size))
+        out = clean + self._noise[off : off + clean.size].reshape(clean.shape)
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 # -- the live twin ----------------------------------------------------------------------
@@ -535,12 +571,14 @@ class LiveTwin:
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._waiting = 0
+        self._frames_missed = 0
         self._last_read_real = -math.inf  # when a device last asked (time.monotonic)
         self._worst_lag_s = 0.0  # since the last check
         self._reported_lag_s = 0.0  # the lag last reported (0: not lagging)
         self.max_lag_s = 0.0
-        self.engine_wall_s = 0.0
+        self.engine_wall_s = 0.0  # real seconds spent stepping
+        # (real s, rig now ns, engine ns, engine_wall_s) every 50 ms of rig time
+        self.progress: list[tuple[float, int, int, float]] = []
         self._contact_rod = -1  # the rod whose self-contact was reported
 
     # -- lifecycle ---------------------------------------------------------------------
@@ -649,6 +687,7 @@ class LiveTwin:
             lag = max(self._worst_lag_s, backlog)
             self._worst_lag_s = 0.0
         self.max_lag_s = max(self.max_lag_s, lag)
+        self.progress.append((time.monotonic(), now, core.t_ns, self.engine_wall_s))
         if lag > LAG_LIMIT_S and lag >= 2 * self._reported_lag_s:
             self._reported_lag_s = lag
             self._notify(
@@ -672,26 +711,36 @@ class LiveTwin:
         if core.t_ns >= t_ns:
             return core
         deadline = time.monotonic() + self.wait_timeout_s
-        self._waiting += 1
-        try:
-            while core.t_ns < t_ns:
-                if self.error is not None:
-                    raise SimulationError(f"live twin stopped: {self.error}")
-                if self._stop.is_set():
-                    raise SimulationError("live twin closed")
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise SimulationError(
-                        f"live twin {self.wait_timeout_s:g} s (real) behind: engine at "
-                        f"{(core.t_ns - core.t0_ns) * 1e-9:.3f} s"
-                    )
-                self._cond.wait(min(remaining, 0.05))
-        finally:
-            self._waiting -= 1
+        while core.t_ns < t_ns:
+            if self.error is not None:
+                raise SimulationError(f"live twin stopped: {self.error}")
+            if self._stop.is_set():
+                raise SimulationError("live twin closed")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise SimulationError(
+                    f"live twin {self.wait_timeout_s:g} s (real) behind: engine at "
+                    f"{(core.t_ns - core.t0_ns) * 1e-9:.3f} s"
+                )
+            self._cond.wait(min(remaining, 0.05))
         self._last_read_real = time.monotonic()
         late = (self.clock.now_ns() - t_ns) * 1e-9
         self._worst_lag_s = max(self._worst_lag_s, late)
         return core
+
+    def wait_caught_up(self, t_ns: int, timeout_s: float) -> bool:
+        """Block until the engine has reached rig time t (True) or `timeout_s` real
+        seconds have passed or the engine stopped (False)."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self.core is not None and self.core.t_ns < t_ns:
+                if self.error is not None or self._stop.is_set():
+                    return False
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(min(remaining, 0.05))
+        return True
 
     # -- ForcePhysics / FramePhysics ---------------------------------------------------------
     def ready_until_ns(self) -> int:
@@ -708,5 +757,19 @@ class LiveTwin:
         if self.renderer is None:
             return None
         with self._cond:
-            x = self._wait_for(t_ns).centreline_at(t_ns)
+            core = self._wait_for(t_ns)
+            x = core.centreline_at(t_ns)
+            missed = x is None and core.rods > 0
+        if missed:  # the camera is more than SNAPSHOT_KEEP_S behind the engine
+            if not self._frames_missed:
+                self._notify(
+                    Notice(
+                        self.clock.now_ns(),
+                        "note",
+                        f"live twin: the camera fell more than {SNAPSHOT_KEEP_S:g} s behind; "
+                        "its frames show no rod until it catches up",
+                    )
+                )
+            self._frames_missed += 1
+            return None
         return self.renderer.render(x)

@@ -30,7 +30,8 @@ from tqdm import tqdm
 from rig.clock import Clock
 from rig.config import RigConfig
 from rig.devices import RigDevices
-from rig.live_twin import EmulatorMotion, LiveTwin
+from rig.emulators.rig import EmulatedRig
+from rig.live_twin import EmulatorMotion, LiveTwin, ReportedMotion
 from sim.camera import CameraModel, render_frame
 from sim.engine import SimResult, simulate
 from sim.model import Case
@@ -151,22 +152,56 @@ def open_virtual_devices(
     """
     from rig.emulators.rig import open_emulated_devices
 
-    camera = camera_for(config) if config.camera.enabled else None
-    physics: SimulationPhysics | LiveTwin
     if live:
-        physics = LiveTwin(
-            rig_case(config), clock, camera, seed=seed, max_real_time_factor=max_real_time_factor
-        )
-    else:
-        if result is None:
-            result = simulate_for(config, progress=progress)
-        physics = SimulationPhysics(result, camera, seed=seed, progress=progress)
+        emu, _ = open_live_rig(config, clock, seed=seed, max_real_time_factor=max_real_time_factor)
+        return emu.devices
+    camera = camera_for(config) if config.camera.enabled else None
+    if result is None:
+        result = simulate_for(config, progress=progress)
+    physics = SimulationPhysics(result, camera, seed=seed, progress=progress)
     emu = open_emulated_devices(
         config, clock, physics, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
     )
     emu.devices.closers += [emu.grbl.close, emu.daq.close]
-    if isinstance(physics, LiveTwin):
-        physics.start(EmulatorMotion(emu.grbl, config.injector.master_axis, clock))
-        emu.devices.closers.append(physics.close)
-        emu.devices.notice_sources.append(physics)
     return emu.devices
+
+
+def open_live_rig(
+    config: RigConfig,
+    clock: Clock,
+    *,
+    seed: int = 0,
+    max_real_time_factor: float | None = None,
+    motion: str = "emulator",
+) -> tuple[EmulatedRig, LiveTwin]:
+    """The virtual rig on the live twin, with the emulators and the twin exposed (tests,
+    benchmarks); `devices.close()` closes all of it.
+
+    motion: "emulator" (the GRBL emulator's motion model) or "reported" (the machine
+    positions in the status reports the rig's driver receives, as with genuine GRBL
+    firmware as the controller: a composition with a real controller starts the twin
+    with `ReportedMotion(devices.injector.driver, master_axis)` the same way)."""
+    from rig.emulators.rig import open_emulated_devices
+
+    camera = camera_for(config) if config.camera.enabled else None
+    twin = LiveTwin(
+        rig_case(config), clock, camera, seed=seed, max_real_time_factor=max_real_time_factor
+    )
+    emu = open_emulated_devices(
+        config, clock, twin, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
+    )
+    emu.devices.closers += [emu.grbl.close, emu.daq.close]
+    axis = config.injector.master_axis
+    try:
+        if motion == "emulator":
+            twin.start(EmulatorMotion(emu.grbl, axis, clock))
+        elif motion == "reported":
+            twin.start(ReportedMotion(emu.devices.injector.driver, axis))
+        else:
+            raise ValueError(f"motion = {motion!r}: allowed values emulator, reported")
+    except BaseException:
+        emu.devices.close()
+        raise
+    emu.devices.closers.append(twin.close)
+    emu.devices.notice_sources.append(twin)
+    return emu, twin
