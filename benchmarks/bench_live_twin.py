@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 
 from rig.clock import Clock
-from rig.demo import demo_config
 from rig.errors import SafetyStop
 from rig.protocol import ScriptedOperator, run_test
 from rig.virtual import open_live_rig
 from sim import theory
 from sim.recording import RecordingReader
+from twin.demo import demo_config
 
 PIPES_MM = (6.6, 12.0, 14.0, 18.5, 21.7, 33.6)
 

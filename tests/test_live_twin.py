@@ -17,7 +17,6 @@ import pytest
 
 from analysis.tracking import Tracker
 from rig.clock import Clock
-from rig.demo import demo_config
 from rig.live_twin import (
     LAG_LIMIT_S,
     EngineAdapter,
@@ -31,6 +30,7 @@ from sim.camera import render_frame
 from sim.engine import simulate
 from sim.recording import RecordingReader
 from sim.recording.simulated import visible_nodes
+from twin.demo import demo_config
 
 SPEEDUP = 4.0
 MASTER = "Y"
