@@ -218,14 +218,14 @@ def set_options(draw: Any) -> list[str]:
     how = draw(st.sampled_from(["value", "value", "value", "key", "form"]))
     if how == "value":
         f = draw(st.sampled_from(CASE_FIELDS))
-        return ["--set", f"{f.key}={draw(_bad_set_text(f))}"]
+        return [f"--set={f.key}={draw(_bad_set_text(f))}"]
     if how == "key":
         key = draw(st.one_of(
             st.sampled_from(["rod.colour", "pipe", "nope.x", "rod.diameter_m.x", ".x", "rod."]),
             _junk_text.filter(lambda t: "=" not in t and "." not in t),
         ))  # fmt: skip
-        return ["--set", f"{key}=1"]
-    return ["--set", draw(_junk_text.filter(lambda t: "=" not in t))]
+        return [f"--set={key}=1"]
+    return [f"--set={draw(_junk_text.filter(lambda t: '=' not in t))}"]
 
 
 @st.composite

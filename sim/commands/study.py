@@ -49,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise ConfigError(f"--seeds {args.seeds!r}: expected integers like 0,1,2") from None
     spec = load_spec(args.spec, seeds=seeds)
+    if args.out:
+        check_results_path(args.out, spec.source)
     cases = spec.expand()
     if args.dry_run:
         for c in cases:
@@ -66,6 +68,27 @@ def run(args: argparse.Namespace) -> int:
         for row in rows:
             print(format_field(field_report(row, preset(spec.field_preset))))
     return 0
+
+
+def check_results_path(out: str, spec_path: Any) -> None:
+    """--out: a .csv results table (appended to, so it may exist: a study resumes),
+    not the spec, not a directory, in a folder that exists and can be written."""
+    import os
+    from pathlib import Path
+
+    from sim.errors import OutputError
+
+    p = Path(out)
+    if spec_path is not None and p.exists() and p.resolve() == Path(spec_path).resolve():
+        raise OutputError(f"--out {out}: is the spec file; refusing to write over it")
+    if p.is_dir():
+        raise OutputError(f"--out {out}: is a directory; give a file name ending in .csv")
+    if p.suffix != ".csv":
+        raise OutputError(f"--out {out}: wrong file type {p.suffix or '(none)'!r} (allowed: .csv)")
+    if not p.parent.is_dir():
+        raise OutputError(f"--out {out}: folder {p.parent} does not exist")
+    if not os.access(p.parent, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {out}: folder {p.parent} is not writable")
 
 
 def _f(row: dict[str, str], key: str, scale: float = 1.0, fmt: str = ".3f") -> str:

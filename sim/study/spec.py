@@ -195,6 +195,11 @@ def spec_from_dict(
             for v in values if isinstance(values, list) else [values]:
                 if isinstance(v, bool) or not isinstance(v, int | float):
                     raise ConfigError(f"{where}: {key} = {short_repr(v)}: must be a number")
+    if "numerics.seed" in {**data.get("set", {}), **_columns(data)}:
+        raise ConfigError(
+            f"{where}: numerics.seed: give the seeds as seeds = [0, 1, ...] (a seed in "
+            "[set], [grid] or [[case]] would be overridden by them)"
+        )
     base_name = data.get("base", "paper-D12.0")
     if base_name in PRESETS:
         base = PRESETS[base_name]
