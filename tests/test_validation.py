@@ -137,6 +137,38 @@ def test_interrupted_simulation_stays_part_and_says_so(tmp_path, capsys, monkeyp
     assert "interrupted" in capsys.readouterr().out and out.exists()
 
 
+def test_interrupted_npz_stays_part(tmp_path, capsys, monkeypatch):
+    _signal_during_engine(monkeypatch, signal.SIGTERM)
+    out = tmp_path / "run.npz"
+    argv = ["simulate", *SMALL, "--set", "injection.target_length_m=0.3", "-o", str(out)]
+    assert main(argv) == 130
+    assert "run.npz.part" in capsys.readouterr().err
+    assert not out.exists()
+    with np.load(part_path(out)) as data:
+        assert "interrupted" in str(data["metadata_json"])
+
+
+def test_writer_api_refuses_non_numbers(tmp_path):
+    from sim.errors import RecordingError
+    from sim.recording import RecordingWriter
+
+    with RecordingWriter(tmp_path / "w.mcap") as w:
+        with pytest.raises(RecordingError, match="force: not arrays of numbers"):
+            w.force(["a"], [0], [0], [0.0])
+        with pytest.raises(RecordingError, match="injector: not a valid status report"):
+            w.injector("soon", 0.1, 0.0, 0.0, "Run")
+        with pytest.raises(RecordingError, match="event: not a valid event"):
+            w.event(1, "note", value="big")
+
+
+def test_json_has_no_infinity(capsys):
+    assert main(["theory", "--mu", "0", "--json"]) == 0
+    import json
+
+    data = json.loads(capsys.readouterr().out)  # strict JSON: no Infinity
+    assert data["l_h"] is None
+
+
 def test_interrupt_while_writing_the_recording(tmp_path, capsys, monkeypatch):
     import sim.camera
 

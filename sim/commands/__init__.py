@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 from typing import Any
 
@@ -88,8 +89,19 @@ def parse_set_options(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def _finite(value: Any) -> Any:
+    """JSON has no inf or NaN: they are written as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
 def print_json(data: Any) -> None:
-    print(json.dumps(data, indent=2, sort_keys=True, default=float))
+    print(json.dumps(_finite(data), indent=2, sort_keys=True, default=float))
 
 
 class Interrupts:

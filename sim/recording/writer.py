@@ -139,12 +139,15 @@ class RecordingWriter:
     # -- the acquisition side: validate, copy, enqueue ---------------------------------
     def force(self, t_ns: Any, seq: Any, counts: Any, force_n: Any) -> None:
         """A batch of load-cell samples (any length, also 1)."""
-        arrays: tuple[np.ndarray, ...] = (
-            np.array(t_ns, dtype=np.int64, ndmin=1),
-            np.array(seq, dtype=np.uint32, ndmin=1),
-            np.array(counts, dtype=np.int32, ndmin=1),
-            np.array(force_n, dtype=np.float64, ndmin=1),
-        )
+        try:
+            arrays: tuple[np.ndarray, ...] = (
+                np.array(t_ns, dtype=np.int64, ndmin=1),
+                np.array(seq, dtype=np.uint32, ndmin=1),
+                np.array(counts, dtype=np.int32, ndmin=1),
+                np.array(force_n, dtype=np.float64, ndmin=1),
+            )
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise RecordingError(f"force: not arrays of numbers ({exc})") from None
         n = arrays[0].size
         for name, a in zip(("seq", "counts", "force_n"), arrays[1:]):
             if a.shape != (n,):
@@ -161,7 +164,25 @@ class RecordingWriter:
         injected_length_m: float | None = None,
     ) -> None:
         """An injector status report; injected length defaults to the master's position."""
-        msg = pb.InjectorState(
+        try:
+            msg = self._injector_message(
+                t_ns, commanded_speed_m_s, slave_position_m, master_position_m, state,
+                injected_length_m,
+            )  # fmt: skip
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise RecordingError(f"injector: not a valid status report ({exc})") from None
+        self._put("injector", msg, 0)
+
+    @staticmethod
+    def _injector_message(
+        t_ns: int,
+        commanded_speed_m_s: float,
+        slave_position_m: float,
+        master_position_m: float,
+        state: str,
+        injected_length_m: float | None,
+    ) -> Any:
+        return pb.InjectorState(
             t_ns=int(t_ns),
             commanded_speed_m_s=float(commanded_speed_m_s),
             slave_position_m=float(slave_position_m),
@@ -171,7 +192,6 @@ class RecordingWriter:
                 master_position_m if injected_length_m is None else injected_length_m
             ),
         )
-        self._put("injector", msg, 0)
 
     def frame(self, t_ns: int, jpeg: bytes, sequence: int, device_t_ns: int | None = None) -> None:
         """A JPEG camera frame that reached the host at t_ns."""
@@ -199,7 +219,12 @@ class RecordingWriter:
         """An event; kind is one of channels.EVENT_KINDS."""
         if kind not in ch.EVENT_KINDS:
             raise RecordingError(f"event kind {kind!r}: allowed values {', '.join(ch.EVENT_KINDS)}")
-        msg = pb.Event(t_ns=int(t_ns), kind=kind, text=str(text), value=float(value), run=int(run))
+        try:
+            msg = pb.Event(
+                t_ns=int(t_ns), kind=kind, text=str(text), value=float(value), run=int(run)
+            )
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise RecordingError(f"event: not a valid event ({exc})") from None
         self._put("event", msg, 0)
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
