@@ -595,8 +595,10 @@ class Case:
         return tomli_w.dumps(self.to_dict())
 
     def save(self, path: str | Path) -> None:
-        with Path(path).open("x", encoding="utf-8") as fh:  # never over an existing file
-            fh.write(self.to_toml())
+        from sim.recording.files import atomic_output  # (lazy: sim.recording needs sim.model)
+
+        with atomic_output(path) as (_, fh):  # NAME.part, published whole, never over a file
+            fh.write(self.to_toml().encode())
 
     @classmethod
     def from_toml(cls, text: str, source: str = "<string>") -> Case:

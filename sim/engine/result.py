@@ -91,7 +91,8 @@ class SimResult:
         if not isinstance(path, str | Path):
             np.savez_compressed(path, **arrays)
             return path
-        p = Path(path)
-        with p.open("xb") as fh:  # never over an existing file
+        from sim.recording.files import atomic_output
+
+        with atomic_output(path) as (final, fh):  # NAME.part, published whole, no overwrite
             np.savez_compressed(fh, **arrays)
-        return p
+        return final
