@@ -218,10 +218,10 @@ def default_output(source: Path) -> Path:
     """run.mcap.part -> run.mcap; run.mcap -> run-recovered.mcap."""
     if source.name.endswith(PART_SUFFIX):
         target = source.with_name(source.name[: -len(PART_SUFFIX)])
-        if not target.exists():
+        if target.suffix == ".mcap" and not target.exists():
             return target
         source = target
-    return source.with_name(f"{source.stem}-recovered{source.suffix or '.mcap'}")
+    return source.with_name(f"{source.stem}-recovered.mcap")
 
 
 def _chunk_span(raw: bytes) -> tuple[int, int] | None:
