@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import typing
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 from typing import Any
@@ -38,14 +37,9 @@ def register(subparsers: Any) -> None:
         importlib.import_module(module).add_parser(subparsers)
 
 
-class OneLineParser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line on stderr (exit 2), not the usage block."""
-
-    def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from sim.commands import OneLineParser  # a usage error is one line, too
+
     parser = OneLineParser(
         prog="lockup",
         description="Digital twin of the rod-injection lock-up rig (Miller et al. 2015).",

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 import re
-from typing import Any
+from typing import Any, NoReturn
 
 from sim.model import Case
 
@@ -102,6 +102,14 @@ def _finite(value: Any) -> Any:
 
 def print_json(data: Any) -> None:
     print(json.dumps(_finite(data), indent=2, sort_keys=True, default=float))
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (exit 2), not the usage block;
+    subcommands' parsers are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 class Interrupts:
