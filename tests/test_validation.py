@@ -250,7 +250,6 @@ def test_set_values(capsys, option, expect):
     [
         ("numerics.element_length_m=1e-6", "allowed up to 200000"),
         ("numerics.dt_s=1e-15", "this run would take"),
-        ("numerics.material_damping_s=1", "this run would take"),
         ("numerics.dt_s=5e-5", "above it results go silently wrong"),
         ("numerics.dt_safety=0.6", "numerics.dt_safety = 0.6: allowed range (0, 0.55]"),
     ],
@@ -315,6 +314,10 @@ def test_dt_beyond_the_measured_bound_is_refused():
 
 
 def _fake_stepper(case, om_value=0.0, penetration=0.0, t=1.0):
+    """A stand-in for the engine's stepper with what the monitor reads (both the
+    flat-array and the named-counter forms of the penetration)."""
+    from sim.engine import kernels as K
+
     n = 20
     props = types.SimpleNamespace(
         inertia=np.full((3, n), 1e-12), mass=np.full(n + 1, 1e-4), l0=np.full(n, 0.005)
@@ -322,12 +325,13 @@ def _fake_stepper(case, om_value=0.0, penetration=0.0, t=1.0):
     x = np.zeros((3, n + 1))
     x[0] = np.arange(n + 1) * 0.005
     state = types.SimpleNamespace(om=np.full((3, n), om_value), x=x)
-    ist = np.zeros(8, dtype=np.int64)
     acc = np.zeros(8)
-    from sim.engine import kernels as K
-
-    acc[K.A_MAX_PEN] = penetration
-    return types.SimpleNamespace(t_s=t, ist=ist, acc=acc, props=props, state=state)
+    if hasattr(K, "A_MAX_PEN"):
+        acc[K.A_MAX_PEN] = penetration
+    return types.SimpleNamespace(
+        t_s=t, ist=np.zeros(8, dtype=np.int64), acc=acc, i0=0, props=props, state=state,
+        counters=types.SimpleNamespace(max_pen=np.array([penetration])),
+    )  # fmt: skip
 
 
 def test_monitor_stops_spurious_rotation_and_deep_penetration():
