@@ -22,7 +22,8 @@ README, "Validation"): at D = 12 mm (5 mm elements) results agree up to 0.65
 of dt_crit and drift from 0.70 (l_l 1.09-1.13 m against 1.00-1.07 m), are
 wrong at 0.76 (l_h 1.16-1.22 m against 0.84-0.87 m) and at 0.99 (l_h 1.4-1.6 m,
 no lock-up); at D = 6.6 mm they drift from 0.60-0.65; at D = 21.7 mm from
-0.85; with 2.5 mm elements at D = 12 mm from 0.76. `TRUE_FRACTION` = 0.55 is
+0.85; with 2.5 mm elements at D = 12 mm from 0.76; with a 10x stiffer wall
+(contact_phi = 1e-5) not up to 0.76. `TRUE_FRACTION` = 0.55 is
 below every measured onset: a step above it (numerics.dt_s, or dt_safety) is
 refused. The run-time monitor (`sim.engine.symptoms`) watches for the
 symptoms besides.
