@@ -42,7 +42,9 @@ def register(subparsers: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from sim.commands import OneLineParser  # a usage error is one line, too
+
+    parser = OneLineParser(
         prog="lockup",
         description="Digital twin of the rod-injection lock-up rig (Miller et al. 2015).",
     )
