@@ -33,6 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from sim.errors import ConfigError
+from sim.events import LOCKUP_SPAN_M
 from sim.model import FRAME_RATE_HZ, RIG_MAX_SPEED_M_S, Case, Section, choice, num
 from sim.presets import DEFAULT
 
@@ -201,9 +202,15 @@ class ProtocolConfig(Section):
     )
     settle_s: float = num(0.5, "pause after each withdrawal", lo=0, hi=600)
     lockup_slope_n_per_m: float = num(
-        2.0, "lock-up: force rising faster than this per injected length", lo=0, lo_open=True
+        2.0,
+        "lock-up: force rising faster than this per injected length (40 mu w for the "
+        "paper's rod, sim.events.LOCKUP_SLOPE_FACTOR)",
+        lo=0,
+        lo_open=True,
     )
-    lockup_window_m: float = num(0.02, "lock-up: injected length the slope is taken over", lo=1e-4)
+    lockup_window_m: float = num(
+        LOCKUP_SPAN_M, "lock-up: injected length the rise is taken over", lo=1e-4
+    )
     lockup_min_force_n: float = num(0.1, "lock-up: ignored below this force", lo=0)
     output_dir: str = text("recordings", "folder of the test recordings")
 

@@ -83,10 +83,22 @@ def test_whole_protocol_records_every_channel(emulated, tmp_path):
 
     assert op.prompts == list(MANUAL_STEPS)
     assert [o.stop_reason for o in result.runs] == ["lockup", "lockup"]
+    # How well force and injector position were stamped (rig time: at 10x a host delay
+    # counts ten times): the error of the injector's position at its stamps, and the
+    # force stamps' error times the speed.
+    with RecordingReader(result.path) as r:
+        inj, f = r.injector(), r.force()
+    moving = inj.state == "Run"
+    truth_m = np.array([emu.grbl.axis_mm("Y", int(t)) for t in inj.t_ns[moving]]) * 1e-3
+    late = f.seq > 1500  # once the DAQ clock fit has converged
+    force_err_s = np.abs(f.t_ns[late] - emu.daq.sample_time_ns(f.seq[late])) * 1e-9
+    sync_m = np.percentile(np.abs(truth_m - inj.master_position_m[moving]), 99) + 0.2 * (
+        np.percentile(force_err_s, 99)
+    )
     for o in result.runs:
         assert o.tare_n == pytest.approx(0.15, abs=0.005)  # the emulated slack-loop tension
         # The closed form locks up at 0.973 m; the rise to 40 mu w begins before it.
-        assert 0.8 < o.lockup_length_m < 0.98
+        assert 0.8 - sync_m < o.lockup_length_m < 0.98 + sync_m, sync_m
 
     # The rule of the live stop applied to the recording (force binned by injected
     # length, as the analysis does) finds the same onset from the recorded data.
