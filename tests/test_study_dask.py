@@ -76,5 +76,6 @@ def test_killed_study_resumes_without_recomputing(tmp_path):
 
 def test_unreachable_scheduler_is_a_one_line_error():
     message = r"--scheduler tcp://127.0.0.1:1: unreachable"
-    with pytest.raises(ConfigError, match=message), dask_client("tcp://127.0.0.1:1", None):
+    unreachable = dask_client("tcp://127.0.0.1:1", None, connect_timeout_s=1.0)
+    with pytest.raises(ConfigError, match=message), unreachable:
         pass

@@ -75,8 +75,11 @@ def run_case(sc: StudyCase) -> dict[str, Any]:
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
-    """A client of `scheduler`, or of a local cluster bound to localhost."""
+def dask_client(
+    scheduler: str | None, workers: int | None, *, connect_timeout_s: float = 10.0
+) -> Iterator[Any]:
+    """A client of `scheduler` (given up after `connect_timeout_s`), or of a local
+    cluster bound to localhost."""
     import logging
     import os
 
@@ -84,7 +87,7 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
 
     if scheduler:
         try:
-            client = Client(scheduler, timeout="10s")
+            client = Client(scheduler, timeout=f"{connect_timeout_s:g}s")
         except (OSError, TimeoutError) as exc:
             raise ConfigError(f"--scheduler {scheduler}: unreachable ({exc})") from None
         try:
