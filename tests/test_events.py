@@ -2,6 +2,7 @@
 rig's live stop and the analysis of recordings."""
 
 import ast
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("sim", "rig", "analysis", "twin")
 
 
+@functools.cache
 def _definitions() -> dict[str, list[str]]:
     """Every module-level assignment, function and class by name, with the modules
     that define it."""
