@@ -17,18 +17,21 @@ paper's gamma, with ``f = B gamma``, B = diag(GA, GA, EA)) and the curvature
 gradient of the stretch/shear term and the gradient of the bending term to
 second order in theta (the ``kappa x q`` term of Eq. 12).
 
-Time stepping is symplectic Euler: forces at (x, Q) (`_elastic_forces`),
-velocities updated (`_push`, `_spin`), then friction as a velocity projection
-(`_friction_and_move`, `_friction_impulse`), then positions and directors
-(``Q <- exp(-dt [om]x) Q``, `_turn`). One call runs many steps; no Python runs
-per step.
+Time stepping is symplectic Euler: forces at (x, Q) (`_elastic_forces`, and
+the rod's contact with itself, `_self_contact_forces`), velocities updated
+(`_push`, `_spin`), Kelvin-Voigt damping as an implicit solve on them
+(`_kelvin_voigt`), then friction as velocity projections (rod on rod,
+`_self_friction`; rod on wall, `_friction_and_move`, `_friction_impulse`), then
+positions and directors (``Q <- exp(-dt [om]x) Q``, `_turn`). One call runs
+many steps; no Python runs per step.
 
 Speed: LLVM vectorises a numba loop only if it runs from 0 over 1-D views
 (``x[0, i0:]``; a start that may be negative keeps numba's wrap-around check
 on every index) and has no branch it cannot turn into a select and no call.
 So each phase is a few such loops over views from its first index; the rare
-cases (an angle beyond the series' range, the line-contact law, Kelvin-Voigt
-damping, a blow-up, the ends of the rod) take a separate scalar path. Loop
+cases (an angle beyond the series' range, the line-contact law, a blow-up, the
+ends of the rod) take a separate scalar path, and so do the sweeps that cannot
+vectorise (the damping's tridiagonal solve, the self-contact pairs). Loop
 order and arithmetic are those of the plain formulas: results agree with a
 scalar implementation to rounding.
 
