@@ -154,6 +154,23 @@ def short_straight(length_m: float = 0.3) -> Injection:
     return Injection(case)
 
 
+def test_chunks_continue_one_state():
+    # advance() in pieces, at changing speeds, steps exactly what one schedule does
+    a, b = short_straight(0.15), short_straight(0.15)
+    assert a.advance(0.6, 0.1) and a.advance(0.2, 0.0) and a.advance(0.3, -0.05)
+    for _ in range(6):
+        assert b.advance(0.1, 0.1)
+    assert b.advance(0.2, 0.0)
+    assert b.advance(0.1, -0.05) and b.advance(0.2)
+    assert a.stepper.it == b.stepper.it
+    assert np.array_equal(a.state.x, b.state.x) and np.array_equal(a.state.om, b.state.om)
+    assert a.length == pytest.approx(0.01 + 0.06 - 0.015, abs=0.1 * a.dt)  # to a step
+    ra, rb = a.result(), b.result()
+    assert np.array_equal(ra.force_n, rb.force_n)
+    assert ra.speed_m_s is not None and rb.speed_m_s is not None
+    assert np.array_equal(ra.speed_m_s, rb.speed_m_s)
+
+
 def test_hold_relaxes_and_withdrawal_pulls_mu_w_l():
     # straight on the bottom (l < l_s): P = mu w l in, 0 < P < mu w l while held
     # (static friction keeps some), P = -mu w l on the way out (Eq. 6, sign of v)

@@ -292,6 +292,7 @@ class Injection:
         self.phases: list[tuple[int, float]] = []  # (first force sample, speed)
         self.inject_samples = 0  # force samples taken at positive speed, from the start
         self.full = False  # the output arrays or max_time are exhausted
+        self.t_goal = 0.0  # where the durations given to `run` add up to, s
 
     # --- state -------------------------------------------------------------
     @property
@@ -360,8 +361,15 @@ class Injection:
         elif not self.phases:
             self.set_speed(self.speed_m_s)
         st = self.stepper
-        it_stop = self.it_max if duration_s is None else st.it + round(duration_s / self.dt)
-        it_stop = min(it_stop, self.it_max)
+        if duration_s is None:
+            it_stop = self.it_max
+        else:
+            # durations add up exactly over calls (each is not rounded to steps on
+            # its own), unless a run ended early
+            if abs(self.t_goal - st.t_s) > self.dt:
+                self.t_goal = st.t_s
+            self.t_goal += duration_s
+            it_stop = min(round(self.t_goal / self.dt), self.it_max)
         rod_end = (self.n - 1) * self.case.numerics.element_length_m
         while True:
             if self.full or st.it >= self.it_max:
