@@ -31,7 +31,11 @@ def binned(length: np.ndarray, force: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 def main(out: str = "docs/images/fig3b-sim.png") -> Path:
     case = DEFAULT.with_overrides(
-        {"injection.hold_s": 0.5, "injection.withdraw_speed_m_s": 0.1, "injection.withdraw_to_m": 0.05}
+        {
+            "injection.hold_s": 0.5,
+            "injection.withdraw_speed_m_s": 0.1,
+            "injection.withdraw_to_m": 0.05,
+        }
     )
     r = simulate(case)
     ev = r.events
@@ -48,10 +52,16 @@ def main(out: str = "docs/images/fig3b-sim.png") -> Path:
         Series("simulation, withdrawing", l_out, p_out, style="."),
         Series("Eq. 6 pulled out: -mu w l", l_out, -mu * w * l_out, style="-"),
     ]
-    if ev.l_l_tip_stop_m is not None:
-        x = ev.l_l_tip_stop_m
-        series.append(Series(f"lock-up, tip stops: l = {x:.3f} m", np.array([x, x]),
-                             np.array([0.0, top]), style="-"))  # fmt: skip
+    if ev.l_l_tip_stop_m is not None and ev.l_l_self_contact_m is not None:
+        a, b = ev.l_l_tip_stop_m, ev.l_l_self_contact_m
+        series.append(
+            Series(
+                f"lock-up: tip stops {a:.3f} m, first self-contact {b:.3f} m",
+                np.array([a, a, np.nan, b, b]),
+                np.array([0.0, top, np.nan, 0.0, top]),
+                style="-",
+            )
+        )
     path = fig3b(series, out, EI=rod.bending_stiffness, w=w, dr=case.dr_m, mu=mu)
     print(
         f"l_h {ev.l_h_m:.3f} m, first self-contact {ev.l_l_self_contact_m:.3f} m, tip stop "
