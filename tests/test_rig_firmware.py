@@ -241,6 +241,31 @@ def test_garbage_and_unknown_commands_are_ignored(board):
         assert _wait(lambda: not board.emu.streaming)
 
 
+def test_version_line_while_streaming_leaves_clock_and_frames_intact(firmware):
+    with SimavrDaq(firmware, WAVE, speed=0) as daq:
+        port = serial.Serial(daq.device_path, 230400, timeout=0.02)
+        _hello(port)
+        port.write(b"S\n")
+        first = _read_until(port, lambda b: len(b) >= 11 * 100)
+        port.write(b"V\n")
+        raw = first + _read_until(port, lambda b: b"adc=ADS1220\n" in b and len(b) > 11 * 300)
+        port.write(b"X\n")
+        port.close()
+        log = _wait_log(daq, lambda lg: lg.rx_byte[-2:].tobytes() == b"X\n")
+    line = raw[raw.index(b"LCDAQ") : raw.index(b"adc=ADS1220\n") + 12].decode()
+    assert VERSION.fullmatch(line.strip()), line
+    dec = FrameDecoder()
+    seq, _ = dec.feed(raw)
+    assert seq.tolist() == list(range(len(seq))) and len(seq) >= 290
+    # Only the line's bytes were skipped (a read that holds frames, then the line, counts
+    # the row the line misaligns as one CRC error of one byte: the decoder's accounting).
+    assert dec.stats.garbage_bytes + dec.stats.crc_errors == len(line)
+    # The V moved no sample by more than the START wait loop's step (a few cycles).
+    jitter = np.abs(np.diff(log.start_cycle[: len(seq)]) - PERIOD_CYCLES).max()
+    assert jitter <= 8, jitter
+    print(f"sampling jitter with a V while streaming: {jitter} cycles")
+
+
 def _wait(pred, timeout_s: float = 5.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while not pred():

@@ -3,8 +3,9 @@
  * ADC on SPI: speaks docs/daq-protocol.md, version 1.
  *
  * Sample clock: Timer1 in CTC mode divides the CPU clock to exactly RATE_HZ. Each compare
- * match sends the ADS1220 a START/SYNC command (a single-shot conversion, so the sampling
- * instant is the Uno's clock, not the ADC's own oscillator); the ADC's DRDY falling edge
+ * match sends the ADS1220 a START/SYNC command at a fixed timer count after the match (a
+ * single-shot conversion, so the sampling instant is the Uno's clock, not the ADC's own
+ * oscillator, and it does not jitter with other interrupts); the ADC's DRDY falling edge
  * (INT0) reads the 24-bit result, which goes out as one 11-byte frame. A conversion that is
  * still running at the next tick loses its sample: that sequence number is never sent (the
  * host sees a drop), as is a frame that finds the transmit buffer full.
@@ -88,11 +89,14 @@ static volatile uint8_t streaming;
 static volatile uint8_t converting;   /* a START was sent, DRDY not yet seen */
 static volatile uint32_t next_seq;    /* sequence number of the next tick */
 static volatile uint32_t pending_seq; /* sequence number of the conversion running */
+static volatile uint8_t line_busy;    /* main is copying a text line into tx_buf */
+static uint8_t held[FRAME_LEN];       /* a frame that came while it did: sent after the line */
+static volatile uint8_t held_n;
 static uint8_t adc_ok;
 
 static inline uint8_t tx_free(void) { return (uint8_t)(TX_SIZE - 1 - (uint8_t)(tx_head - tx_tail)); }
 
-/* Callers hold interrupts off (ISRs, or cli() in the main loop). */
+/* One producer at a time: the DRDY ISR, or the main loop while line_busy diverts it. */
 static void tx_put_unlocked(const uint8_t *p, uint8_t n) {
     uint8_t h = tx_head;
     while (n--) {
@@ -131,9 +135,14 @@ static uint8_t spi(uint8_t b) {
 static inline void cs_low(void) { CS_PORT &= (uint8_t)~_BV(CS_BIT); }
 static inline void cs_high(void) { CS_PORT |= _BV(CS_BIT); }
 
-/* The sample clock: one single-shot conversion per tick. */
+/* The sample clock: one single-shot conversion per tick. The START goes out at a fixed
+ * count after the tick, whatever delayed this interrupt (another ISR running, a short
+ * cli() in the main loop), so the sampling instant does not jitter with the UART. */
+#define START_AT_CYCLES 320 /* 20 us: longer than any ISR or cli() section here */
 ISR(TIMER1_COMPA_vect) {
     if (!streaming) return;
+    while (TCNT1 < START_AT_CYCLES) {
+    }
     cs_low();
     spi(ADS_START);
     cs_high();
@@ -156,7 +165,14 @@ ISR(INT0_vect) {
     uint8_t c = 0;
     for (uint8_t i = 2; i < FRAME_LEN - 1; i++) c = crc8_table[c ^ f[i]];
     f[FRAME_LEN - 1] = c;
-    if (tx_free() >= FRAME_LEN) tx_put_unlocked(f, FRAME_LEN); /* else: a visible drop */
+    if (line_busy) { /* a text line is going in: this frame follows it */
+        if (!held_n) {
+            for (uint8_t i = 0; i < FRAME_LEN; i++) held[i] = f[i];
+            held_n = 1;
+        } /* else: a visible drop (cannot happen: a line takes ~60 us, a sample 1 ms) */
+    } else if (tx_free() >= FRAME_LEN) {
+        tx_put_unlocked(f, FRAME_LEN);
+    } /* else: the transmit buffer is full: a visible drop */
 }
 
 static void ads_init(void) {
@@ -195,21 +211,27 @@ static void hw_init(void) {
     PORTD |= _BV(DRDY_BIT);
     EICRA = _BV(ISC01);
 
-    /* Timer1: CTC, prescaler 8, TOP = F_CPU / 8 / RATE_HZ - 1 (2 MHz / 2000 = 1 kHz). */
+    /* Timer1: CTC on the CPU clock, TOP = F_CPU / RATE_HZ - 1 (16 MHz / 16000 = 1 kHz). */
     TCCR1A = 0;
-    TCCR1B = _BV(WGM12) | _BV(CS11);
-    OCR1A = (uint16_t)(F_CPU / 8 / RATE_HZ - 1);
+    TCCR1B = _BV(WGM12) | _BV(CS10);
+    OCR1A = (uint16_t)(F_CPU / RATE_HZ - 1);
 }
 
+/* A text line goes in whole, never inside a frame, with interrupts on: the sample clock
+ * and the UART keep running; a frame finished meanwhile is held and follows the line. */
 static void send_line(const char *s) {
     uint8_t n = 0;
     while (s[n]) n++;
-    for (;;) { /* the whole line goes in at once, never inside a frame */
-        cli();
-        if (tx_free() >= n) break;
-        sei();
+    line_busy = 1;
+    while (tx_free() < n) { /* the UART drains the buffer */
     }
     tx_put_unlocked((const uint8_t *)s, n);
+    cli();
+    line_busy = 0;
+    if (held_n) {
+        if (tx_free() >= FRAME_LEN) tx_put_unlocked(held, FRAME_LEN);
+        held_n = 0;
+    }
     sei();
 }
 
