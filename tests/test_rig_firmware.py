@@ -370,6 +370,33 @@ def rig_toml(tmp_path, firmware):
     daq.close()
 
 
+def test_rig_run_locks_up_on_a_force_that_follows_the_injector(firmware, tmp_path, capsys):
+    """Live input: the board's force rises with the GRBL emulator's injected length."""
+    gport = PtyPort()
+    grbl = GrblEmulator(gport, Clock())
+    length = grbl.length_source("Y")  # the master axis (injector.master_axis)
+    with SimavrDaq(firmware, live=True) as daq:
+        daq.follow(lambda t_ns: 0.15 + 20.0 * max(0.0, length(t_ns)), Clock())
+        cal = ", ".join(f"[{c!r}, {f!r}]" for c, f in FE.calibration())
+        toml = tmp_path / "rig.toml"
+        toml.write_text(
+            f'[injector]\nport = "{gport.device_path}"\n'
+            f'[loadcell]\nport = "{daq.device_path}"\ncalibration = [{cal}]\n'
+            "[camera]\nenabled = false\n",
+            encoding="utf-8",
+        )
+        args = ["rig", "run", "--config", str(toml), "--yes", "--runs", "1",
+                "--set", "protocol.tare_s=0.5", "--set", "case.injection.target_length_m=0.2",
+                "--output", str(tmp_path / "t.mcap")]  # fmt: skip
+        try:
+            assert main(args) == 0
+        finally:
+            grbl.close()
+    out = capsys.readouterr().out
+    m = re.search(r"run 1: lockup at (\d\.\d+) m, tare 0\.15\d N", out)
+    assert m and 0.01 < float(m.group(1)) < 0.1, out
+
+
 def test_rig_check_reports_the_firmware_version_and_build(rig_toml, capsys):
     assert main(["rig", "check", "--config", str(rig_toml), "--self-test-s", "0.5"]) == 0
     out = capsys.readouterr().out

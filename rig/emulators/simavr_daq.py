@@ -26,12 +26,13 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from rig.clock import Clock
 from rig.errors import DeviceError
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[1] / "firmware" / "loadcell"
@@ -129,7 +130,8 @@ class SimavrDaq:
     the first stream. `speed` is emulated seconds per real second (0: as fast as the
     host allows; the pty paces it). `duration_s`: the bench stops that long after the
     first sample (None: it runs until `close()`). `link`: also a symlink to the pty
-    there (a fixed name for `loadcell.port`).
+    there (a fixed name for `loadcell.port`). `live`: the force comes from `set_force`
+    (or `follow`) instead of `wave`, so it can follow the rig (e.g. the injected length).
     """
 
     def __init__(
@@ -142,6 +144,7 @@ class SimavrDaq:
         duration_s: float | None = None,
         workdir: str | Path | None = None,
         link: str | Path | None = None,
+        live: bool = False,
     ) -> None:
         self.front_end = front_end or Ads1220FrontEnd()
         self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="simavr-daq-")
@@ -163,9 +166,20 @@ class SimavrDaq:
             cmd += ["--duration", repr(duration_s)]
         if link is not None:
             cmd += ["--link", str(link)]
+        if live:
+            cmd += ["--live"]
         self.stderr_path = self.workdir / "bench.stderr"
         with open(self.stderr_path, "wb") as err:  # a file: a chatty simavr never blocks
-            self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
+            self.process = subprocess.Popen(
+                cmd,
+                stdin=subprocess.PIPE if live else subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=err,
+                text=True,
+            )
+        self._live_lock = threading.Lock()
+        self._follow_stop = threading.Event()
+        self._follower: threading.Thread | None = None
         self.lines: list[str] = []
         self._pty = threading.Event()
         self._done = threading.Event()
@@ -217,7 +231,33 @@ class SimavrDaq:
         r = np.array(rx, dtype=np.int64).reshape(-1, 2)
         return BenchLog(s[:, 0], s[:, 1].astype(np.int32), r[:, 0], r[:, 1].astype(np.uint8))
 
+    def set_force(self, force_n: float) -> None:
+        """(live) The force on the cell from now on (the bench takes it within 0.1 ms)."""
+        stdin = self.process.stdin
+        if stdin is None:
+            raise DeviceError("set_force needs SimavrDaq(..., live=True)")
+        with self._live_lock, contextlib.suppress(BrokenPipeError, ValueError, OSError):
+            stdin.write(f"{self.front_end.volts(force_n)!r}\n")
+            stdin.flush()
+
+    def follow(self, force: Callable[[int], float], clock: Clock, period_s: float = 0.001) -> None:
+        """(live) Set the force to `force(clock.now_ns())` every `period_s` real seconds."""
+
+        def loop() -> None:
+            while not self._follow_stop.wait(period_s):
+                self.set_force(force(clock.now_ns()))
+
+        self.set_force(force(clock.now_ns()))
+        self._follower = threading.Thread(target=loop, name="simavr-follow", daemon=True)
+        self._follower.start()
+
     def close(self) -> None:
+        self._follow_stop.set()
+        if self._follower is not None:
+            self._follower.join(2.0)
+        if self.process.stdin is not None:
+            with contextlib.suppress(OSError):
+                self.process.stdin.close()
         if self.process.poll() is None:
             self.process.terminate()
             try:

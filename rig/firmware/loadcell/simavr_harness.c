@@ -18,6 +18,8 @@
  *   --speed X         emulated seconds per real second (default 1; 0 = as fast as it goes)
  *   --duration S      stop S emulated seconds after the first START (default: SIGTERM)
  *   --link PATH       also make PATH a symlink to the pty
+ *   --live            the input is set from stdin instead: each line "<volts>" holds
+ *                     from when the bench reads it (for a force that follows the rig)
  * At the end of --duration it prints "DONE cycles=<n> conversions=<n> restarted=<n>
  * awake_cycles=<n> ..." (awake: the CPU not asleep, since the first sample) and
  * keeps the pty open until SIGTERM.
@@ -55,6 +57,28 @@ static volatile sig_atomic_t stop_requested;
 /* --- waveform ------------------------------------------------------------------------ */
 static double *wave_t, *wave_v;
 static size_t wave_n;
+static int live;         /* --live: the input comes from stdin */
+static double live_v;    /* its latest value */
+static char live_buf[256];
+static size_t live_len;
+
+static void live_poll(void) {
+    ssize_t n = read(0, live_buf + live_len, sizeof live_buf - 1 - live_len);
+    if (n <= 0) return;
+    live_len += (size_t)n;
+    live_buf[live_len] = 0;
+    char *nl;
+    while ((nl = memchr(live_buf, '\n', live_len)) != NULL) {
+        *nl = 0;
+        char *end;
+        double v = strtod(live_buf, &end);
+        if (end != live_buf) live_v = v;
+        size_t used = (size_t)(nl - live_buf) + 1;
+        memmove(live_buf, nl + 1, live_len - used);
+        live_len -= used;
+    }
+    if (live_len == sizeof live_buf - 1) live_len = 0; /* an overlong line: dropped */
+}
 
 static void wave_load(const char *path) {
     FILE *f = fopen(path, "r");
@@ -145,7 +169,8 @@ static void ads_start(void) {
     }
     int gain = (ads.reg[0] & 1) ? 1 : 1 << ((ads.reg[0] >> 1) & 7); /* PGA_BYPASS: gain 1 */
     double vref = ((ads.reg[2] >> 6) & 3) == 0 ? 2.048 : ads.vref_ext;
-    double v = ((ads.reg[0] >> 4) == 0) ? wave_at((double)(now - ads.origin_cycle) / F_CPU) : 0.0;
+    double t = (double)(now - ads.origin_cycle) / F_CPU;
+    double v = ((ads.reg[0] >> 4) == 0) ? (live ? live_v : wave_at(t)) : 0.0;
     double x = floor(v * gain / vref * 8388608.0 + 0.5);
     int32_t code = x > 8388607.0 ? 8388607 : x < -8388608.0 ? -8388608 : (int32_t)x;
     ads.data[0] = (uint8_t)(code >> 16);
@@ -251,6 +276,7 @@ static void xoff_hook(avr_irq_t *irq, uint32_t value, void *param) {
 
 static void host_io(void) {
     if (out_len) pty_flush();
+    if (live) live_poll();
     if (in_pos == in_len) {
         in_pos = in_len = 0;
         ssize_t n = read(pty_master, in_buf, sizeof in_buf);
@@ -314,7 +340,7 @@ int main(int argc, char **argv) {
     static const struct option opts[] = {
         {"elf", 1, 0, 'e'}, {"wave", 1, 0, 'w'},     {"vref", 1, 0, 'r'}, {"log", 1, 0, 'l'},
         {"speed", 1, 0, 's'}, {"duration", 1, 0, 'd'}, {"link", 1, 0, 'k'}, {"conv-s", 1, 0, 'c'},
-        {0, 0, 0, 0}};
+        {"live", 0, 0, 'v'}, {0, 0, 0, 0}};
     int c;
     while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
         switch (c) {
@@ -326,6 +352,7 @@ int main(int argc, char **argv) {
         case 'd': duration = atof(optarg); break;
         case 'k': link = optarg; break;
         case 'c': ads.conv_s_override = atof(optarg); break;
+        case 'v': live = 1; break;
         default: fprintf(stderr, "harness: unknown option\n"); return 2;
         }
     }
@@ -334,6 +361,7 @@ int main(int argc, char **argv) {
         return 2;
     }
     if (wave) wave_load(wave);
+    if (live) fcntl(0, F_SETFL, fcntl(0, F_GETFL) | O_NONBLOCK);
     if (log && !(ads.log = fopen(log, "w"))) {
         fprintf(stderr, "harness: cannot write --log %s: %s\n", log, strerror(errno));
         return 2;
