@@ -241,6 +241,31 @@ def test_garbage_and_unknown_commands_are_ignored(board):
         assert _wait(lambda: not board.emu.streaming)
 
 
+def test_version_line_while_streaming_leaves_clock_and_frames_intact(firmware):
+    with SimavrDaq(firmware, WAVE, speed=0) as daq:
+        port = serial.Serial(daq.device_path, 230400, timeout=0.02)
+        _hello(port)
+        port.write(b"S\n")
+        first = _read_until(port, lambda b: len(b) >= 11 * 100)
+        port.write(b"V\n")
+        raw = first + _read_until(port, lambda b: b"adc=ADS1220\n" in b and len(b) > 11 * 300)
+        port.write(b"X\n")
+        port.close()
+        log = _wait_log(daq, lambda lg: lg.rx_byte[-2:].tobytes() == b"X\n")
+    line = raw[raw.index(b"LCDAQ") : raw.index(b"adc=ADS1220\n") + 12].decode()
+    assert VERSION.fullmatch(line.strip()), line
+    dec = FrameDecoder()
+    seq, _ = dec.feed(raw)
+    assert seq.tolist() == list(range(len(seq))) and len(seq) >= 290
+    # Only the line's bytes were skipped (a read that holds frames, then the line, counts
+    # the row the line misaligns as one CRC error of one byte: the decoder's accounting).
+    assert dec.stats.garbage_bytes + dec.stats.crc_errors == len(line)
+    # The V moved no sample by more than the START wait loop's step (a few cycles).
+    jitter = np.abs(np.diff(log.start_cycle[: len(seq)]) - PERIOD_CYCLES).max()
+    assert jitter <= 8, jitter
+    print(f"sampling jitter with a V while streaming: {jitter} cycles")
+
+
 def _wait(pred, timeout_s: float = 5.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while not pred():
@@ -343,6 +368,33 @@ def rig_toml(tmp_path, firmware):
     yield path
     grbl.close()
     daq.close()
+
+
+def test_rig_run_locks_up_on_a_force_that_follows_the_injector(firmware, tmp_path, capsys):
+    """Live input: the board's force rises with the GRBL emulator's injected length."""
+    gport = PtyPort()
+    grbl = GrblEmulator(gport, Clock())
+    length = grbl.length_source("Y")  # the master axis (injector.master_axis)
+    with SimavrDaq(firmware, live=True) as daq:
+        daq.follow(lambda t_ns: 0.15 + 20.0 * max(0.0, length(t_ns)), Clock())
+        cal = ", ".join(f"[{c!r}, {f!r}]" for c, f in FE.calibration())
+        toml = tmp_path / "rig.toml"
+        toml.write_text(
+            f'[injector]\nport = "{gport.device_path}"\n'
+            f'[loadcell]\nport = "{daq.device_path}"\ncalibration = [{cal}]\n'
+            "[camera]\nenabled = false\n",
+            encoding="utf-8",
+        )
+        args = ["rig", "run", "--config", str(toml), "--yes", "--runs", "1",
+                "--set", "protocol.tare_s=0.5", "--set", "case.injection.target_length_m=0.2",
+                "--output", str(tmp_path / "t.mcap")]  # fmt: skip
+        try:
+            assert main(args) == 0
+        finally:
+            grbl.close()
+    out = capsys.readouterr().out
+    m = re.search(r"run 1: lockup at (\d\.\d+) m, tare 0\.15\d N", out)
+    assert m and 0.01 < float(m.group(1)) < 0.1, out
 
 
 def test_rig_check_reports_the_firmware_version_and_build(rig_toml, capsys):
