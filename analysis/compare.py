@@ -204,11 +204,17 @@ def _table(runs: Sequence[Run], *, markdown: bool) -> str:
     for r in runs:
         a = r.analysis
         rows.append((r.label, [a.l_h_m, None if a.P_h_n is None else a.P_h_n * MN, r.l_l_m, a.mu]))
-    cols = list(zip(*(v for _, v in rows)))
-    stats = []
-    for col in cols:
-        vals = np.array([v for v in col if v is not None], dtype=np.float64)
-        stats.append((float(vals.mean()), float(vals.std())) if vals.size else None)
+    # Mean and spread per source (a test's runs apart from simulations across seeds).
+    sources = list(dict.fromkeys(r.analysis.source for r in runs))
+    stat_rows: list[tuple[str, list[tuple[float, float] | None]]] = []
+    for source in sources:
+        group = [v for (_, v), r in zip(rows, runs) if r.analysis.source == source]
+        stats: list[tuple[float, float] | None] = []
+        for col in zip(*group):
+            vals = np.array([v for v in col if v is not None], dtype=np.float64)
+            stats.append((float(vals.mean()), float(vals.std())) if vals.size else None)
+        name = "mean +- std" if len(sources) == 1 else f"mean +- std, {source} ({len(group)})"
+        stat_rows.append((name, stats))
     th = runs[0].analysis.theory
     theory_row = [th["l_h"], th["P_h"] * MN, th["l_l"], th["mu"]]
     fmts = ("{:.4f}", "{:.2f}", "{:.4f}", "{:.3f}")
@@ -218,10 +224,11 @@ def _table(runs: Sequence[Run], *, markdown: bool) -> str:
 
     header = ["run", "l_h (m)", "P_h (mN)", "l_l (m)", "mu"]
     body = [[name, *(cell(v, f) for v, f in zip(vals, fmts))] for name, vals in rows]
-    body.append(["mean +- std", *(
-        "-" if s is None else f"{fmt.format(s[0])} +- {fmt.format(s[1])}"
-        for s, fmt in zip(stats, fmts)
-    )])  # fmt: skip
+    for name, stats in stat_rows:
+        body.append([name, *(
+            "-" if s is None else f"{fmt.format(s[0])} +- {fmt.format(s[1])}"
+            for s, fmt in zip(stats, fmts)
+        )])  # fmt: skip
     body.append(["theory (Eqs. 7, 3, 9)", *(cell(v, f) for v, f in zip(theory_row, fmts))])
     if markdown:
         a = runs[0].analysis

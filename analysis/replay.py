@@ -356,8 +356,8 @@ def pipe_eye(reach_m: float, inner_diameter_m: float) -> Any:
     reach = max(reach_m, 20 * r)
     return rrb.EyeControls3D(
         kind="Orbital",
-        position=(-0.12 * reach, -20.0 * r, 13.0 * r),
-        look_target=(0.25 * reach, 0.0, -1.0 * r),
+        position=(-0.08 * reach, -13.0 * r, 8.5 * r),
+        look_target=(0.22 * reach, 0.0, -2.5 * r),
         eye_up=(0.0, 0.0, 1.0),
     )
 

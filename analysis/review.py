@@ -349,6 +349,8 @@ class Layout:
     camera: bool = True
     tab: str = "summary"
     """Which of "summary" and "events" is in front below the plot."""
+    side_view_track: bool = False
+    """The experiment's rod is a side view's track (no rod shapes): say so."""
 
 
 def review_blueprint(layout: Layout | None = None) -> Any:
@@ -361,7 +363,10 @@ def review_blueprint(layout: Layout | None = None) -> Any:
     legend = rrb.PlotLegend(corner="LeftTop")
     left: list[Any] = [
         rrb.Spatial3DView(
-            name="rod in the pipe, near the injector (3-D, true scale)",
+            name="3-D, true scale: simulated rod (red) in the pipe; the filmed rod's side "
+            "view (x, z: blue), drawn behind the pipe"
+            if lay.side_view_track
+            else "rod in the pipe, near the injector (3-D, true scale)",
             origin="/world",
             eye_controls=pipe_eye(lay.reach_m, lay.inner_diameter_m),
         )
@@ -473,7 +478,8 @@ def build_review(
     series = _simulation_for(a, sim, simulate, progress)
     p_top = plot_top_n(a, series)
     layout = Layout(p_top, _reach_m(a, series), a.case.pipe.inner_diameter_m,
-                    a.case.injection.speed_m_s, camera=a.video.status != pl.VIDEO_NO_FRAMES)  # fmt: skip
+                    a.case.injection.speed_m_s, camera=a.video.status != pl.VIDEO_NO_FRAMES,
+                    side_view_track=_has_side_view_track(a))  # fmt: skip
     blueprint = review_blueprint(layout)
     log = Rerun(out, "lockup-review", blueprint)
     with RecordingReader(src) as reader:
@@ -568,6 +574,13 @@ def _log_camera(
                      color=SIMULATION_RGBA, radius_px=0.8, draw_order=60.0)  # fmt: skip
 
 
+def _has_side_view_track(a: pl.RunAnalysis) -> bool:
+    """Whether the experiment's rod is drawn from a side view's track (`_log_experiment_rod`)."""
+    vid = a.video
+    return (a.shapes.snapshots == 0 and bool(vid.tracked_rows_px.size)
+            and vid.camera is not None and vid.camera.view == "side")  # fmt: skip
+
+
 def _log_experiment_rod(log: Rerun, reader: RecordingReader, a: pl.RunAnalysis, at: At) -> None:
     """The pipe; the experiment's rod: its recorded shapes, else the side view's track
     on a plane behind the pipe (one camera measures x and z only)."""
@@ -583,7 +596,7 @@ def _log_experiment_rod(log: Rerun, reader: RecordingReader, a: pl.RunAnalysis, 
         log.points3d("/world/rod/experiment/contact", ts, ls,
                      [injected_contacts(s.centreline_m, s.contact) for s in snaps],
                      color=CONTACT_RGBA, radius_m=0.6 * radius)  # fmt: skip
-    elif vid.tracked_rows_px.size and vid.camera is not None and vid.camera.view == "side":
+    elif _has_side_view_track(a):
         ts, ls = at(vid.tracked_t_ns)
         behind = vid.camera.outer_radius_m + 2 * radius
         pts = _side_view_track(vid.tracked_rows_px, vid.camera, TRACK_EVERY_COLUMN, behind)
