@@ -151,9 +151,11 @@ class Rerun:
         points: bool = False,
         marker: str | None = None,
         size: float | None = None,
+        aggregation: str | None = None,
     ) -> None:
         """A scalar series (finite values only), with its style logged once (static):
-        a line (`size`: its width) or, with `points`, markers of `size` and shape
+        a line (`size`: its width; `aggregation`: how the viewer draws more samples
+        than pixels, e.g. "MinMax") or, with `points`, markers of `size` and shape
         `marker` ("circle", "diamond", "square", "cross", "plus", "up", "down", ...)."""
         rr = self.rr
         v = np.asarray(values, dtype=np.float64)
@@ -166,8 +168,12 @@ class Rerun:
         if points:
             markers = {"markers": [marker]} if marker else {}
             self.style(entity, rr.SeriesPoints(marker_sizes=size or 6.0, **markers, **style))
-        elif style or size:
-            self.style(entity, rr.SeriesLines(**style, **({"widths": size} if size else {})))
+        elif style or size or aggregation:
+            if size:
+                style["widths"] = size
+            if aggregation:
+                style["aggregation_policy"] = aggregation
+            self.style(entity, rr.SeriesLines(**style))
         t = np.asarray(time_s, dtype=np.float64)[ok]
         length = np.asarray(length_m, dtype=np.float64)[ok]
         self.columns(entity, t, length, rr.Scalars.columns(scalars=v[ok]))

@@ -613,7 +613,8 @@ def _log_experiment_force(
     force = reader.force(span.inject_ns, span.end_ns + 1)
     ts, ls = at(force.t_ns)
     log.scalars("/plots/P_1khz/experiment", ts, ls, (force.force_n - a.offset_n) * MN,
-                name="experiment (1 kHz)", color=EXPERIMENT_RGBA, size=1.0)  # fmt: skip
+                name="experiment (1 kHz)", color=EXPERIMENT_RGBA, size=1.0,
+                aggregation="MinMax")  # fmt: skip
     ok = np.isfinite(ls)
     exp_time = _time_of_length(ls[ok], ts[ok])
     log.scalars("/plots/P/experiment", exp_time(a.curve.l_m), a.curve.l_m, a.curve.P_n * MN,
@@ -641,7 +642,8 @@ def _log_simulation(
     the simulation's length -> time."""
     radius = a.case.rod.radius_m
     log.scalars("/plots/P_1khz/simulation", series.t_s, series.length_m, series.force_n * MN,
-                name="simulation (1 kHz)", color=SIM_LINE_RGBA, size=1.0)  # fmt: skip
+                name="simulation (1 kHz)", color=SIM_LINE_RGBA, size=1.0,
+                aggregation="MinMax")  # fmt: skip
     sim_curve = series.curve()
     sim_time = _time_of_length(series.length_m, series.t_s)
     log.scalars("/plots/P/simulation", sim_time(sim_curve.l_m), sim_curve.l_m, sim_curve.P_n * MN,
