@@ -161,9 +161,11 @@ class Rerun:
         points: bool = False,
         marker: str | None = None,
         size: float | None = None,
+        aggregation: str | None = None,
     ) -> None:
         """A scalar series (finite values only), with its style logged once (static):
-        a line (`size`: its width) or, with `points`, markers of `size` and shape
+        a line (`size`: its width; `aggregation`: how the viewer draws more samples
+        than pixels, e.g. "MinMax") or, with `points`, markers of `size` and shape
         `marker` ("circle", "diamond", "square", "cross", "plus", "up", "down", ...)."""
         rr = self.rr
         v = np.asarray(values, dtype=np.float64)
@@ -176,8 +178,12 @@ class Rerun:
         if points:
             markers = {"markers": [marker]} if marker else {}
             self.style(entity, rr.SeriesPoints(marker_sizes=size or 6.0, **markers, **style))
-        elif style or size:
-            self.style(entity, rr.SeriesLines(**style, **({"widths": size} if size else {})))
+        elif style or size or aggregation:
+            if size:
+                style["widths"] = size
+            if aggregation:
+                style["aggregation_policy"] = aggregation
+            self.style(entity, rr.SeriesLines(**style))
         t = np.asarray(time_s, dtype=np.float64)[ok]
         length = np.asarray(length_m, dtype=np.float64)[ok]
         self.columns(entity, t, length, rr.Scalars.columns(scalars=v[ok]))
@@ -417,8 +423,8 @@ def pipe_eye(reach_m: float, inner_diameter_m: float) -> Any:
     reach = max(reach_m, 20 * r)
     return rrb.EyeControls3D(
         kind="Orbital",
-        position=(-0.12 * reach, -20.0 * r, 13.0 * r),
-        look_target=(0.25 * reach, 0.0, -1.0 * r),
+        position=(-0.08 * reach, -13.0 * r, 8.5 * r),
+        look_target=(0.22 * reach, 0.0, -2.5 * r),
         eye_up=(0.0, 0.0, 1.0),
     )
 
