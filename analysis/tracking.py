@@ -26,8 +26,10 @@ the same functions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +39,7 @@ import numba
 import numpy as np
 
 from analysis.errors import AnalysisError, CalibrationError
+from analysis.wallfit import WallFit, fit_walls
 from sim.camera import CameraModel
 
 # Status codes of a tracked column.
@@ -51,7 +54,9 @@ STATUS_NAMES = ("ok", "not_seen", "bad_width", "ambiguous", "outside_field", "tr
 SPILL_PX = 4
 """Rows beyond the apparent inner walls that are searched (blur spills the rod there)."""
 FIT_MARGIN_PX = 3
-"""Rows next to the walls left out of the back-light fit."""
+"""Rows next to the walls left out of the interior's brightness check."""
+SATURATED_DN = 250.0
+"""Background pixels this bright (a specular stripe) carry no measurement."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -72,6 +77,10 @@ class Calibration:
     injector_edge_column_px: float | None
     x_reference: str
     """"injector_edge" (found in the image) or "nominal" (taken from the nominal camera)."""
+    walls: str = "edges"
+    """"optics" (the glass's optics fitted, `analysis.wallfit`) or "edges" (steepest steps)."""
+    wall_fit: dict[str, float] | None = None
+    """The fitted optics (`analysis.wallfit.WallFit` as a dict) when walls == "optics"."""
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -217,6 +226,7 @@ def calibrate(
     nominal: CameraModel | None = None,
     view: str | None = None,
     block_px: int = 32,
+    fit_optics: bool = True,
 ) -> Calibration:
     """Fit the camera model to an empty-pipe background (see the module docstring).
 
@@ -279,6 +289,16 @@ def calibrate(
     tilt_rad = math.atan(0.5 * (b_top + b_bot))
     axis_row = 0.5 * (a_top + a_bot)
     residual = float(np.sqrt(np.mean(np.concatenate([r_top, r_bot]) ** 2)))
+    walls, wall_fit = "edges", None
+    if fit_optics and base.refraction:
+        fit = _fit_optics(bg, base, axis_row, 0.5 * (b_top + b_bot), separation_px / 2)
+        if fit is not None:
+            walls, wall_fit = "optics", dataclasses.asdict(fit)
+            axis_row, tilt_rad = fit.axis_row_px, math.atan(fit.slope)
+            half = fit.inner_radius_px
+            a_top, a_bot = axis_row - half, axis_row + half
+            pixel_size_m = pipe_inner_diameter_m / (2 * half)
+            residual = fit.relative_residual
 
     # The injector's edge: the dark face on the left ends at x = 0.
     rows = slice(int(math.ceil(a_top + FIT_MARGIN_PX)), int(a_bot - FIT_MARGIN_PX))
@@ -310,7 +330,43 @@ def calibrate(
         wall_residual_px=residual,
         injector_edge_column_px=edge,
         x_reference=x_reference,
+        walls=walls,
+        wall_fit=wall_fit,
     )
+
+
+OPTICS_FIT_MAX_RESIDUAL = 0.03
+"""The optics fit is used when it explains the background within 3 % rms."""
+
+
+def _fit_optics(
+    bg: np.ndarray, base: CameraModel, axis_row: float, slope: float, half_px: float
+) -> WallFit | None:
+    """The wall fit of `analysis.wallfit` from the edge-based first guess, or None when
+    the background is not the picture of a glass pipe it models (residual too large,
+    or the fit ran away from the edges by more than 15 %)."""
+    width = bg.shape[1]
+    u = np.arange(width)
+    # Columns clear of the injector's face (dark): its block would not fit.
+    level = np.median(bg)
+    clear = bg.max(axis=0) > 0.5 * level
+    clear &= np.convolve(clear, np.ones(9), "same") >= 9
+    try:
+        fit = fit_walls(
+            bg,
+            base,
+            axis_row_px=axis_row,
+            slope=slope,
+            inner_radius_px=half_px,
+            columns=clear & (u >= 0),
+        )
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if fit.relative_residual > OPTICS_FIT_MAX_RESIDUAL:
+        return None
+    if not 0.85 < fit.inner_radius_px / half_px < 1.15:
+        return None
+    return fit
 
 
 def _injector_edge(profile: np.ndarray) -> float | None:
@@ -340,9 +396,12 @@ class Background:
     row0: int
     """First image row of the crop that holds every column's band."""
     mean: np.ndarray
-    """Background over the crop, float32 (rows, W)."""
-    inverse_light: np.ndarray
-    """1 / L, the smooth interior back-light, over the crop, float32 (rows, W)."""
+    """The background over the crop, float32 (rows, W)."""
+    inverse: np.ndarray
+    """1 / (background - stripe) over the crop, float32 (rows, W), where the stripe is
+    light added in front of the rod (a specular reflection on the glass: a narrow
+    bright bump across the rows); 0 where the background is saturated, black or
+    dominated by the stripe (those pixels carry no measurement)."""
     band_lo: np.ndarray
     """First crop row searched per column, int64 (W,)."""
     band_hi: np.ndarray
@@ -351,10 +410,21 @@ class Background:
     """Columns wholly at x > 0 (not in front of the injector), bool (W,)."""
     axis_row_px: np.ndarray
     """Row of the pipe axis per column, float64 (W,)."""
+    reach_px: int
+    """How far from an edge its two plateau levels are read (from the blur)."""
+    wall_top_px: np.ndarray
+    """Rows of the apparent inner walls per column (crop rows), float64 (W,)."""
+    wall_bottom_px: np.ndarray
 
 
-def prepare_background(background: np.ndarray, camera: CameraModel) -> Background:
-    """Crop, back-light fit and search bands for `track_frame`."""
+def prepare_background(
+    background: np.ndarray, camera: CameraModel, *, blur_px: float = 1.0
+) -> Background:
+    """Crop, inverse background and search bands for `track_frame`.
+
+    `blur_px` (the Gaussian blur found by the wall fit, if any) sets how far from
+    an edge its plateau levels are read.
+    """
     bg = np.asarray(background, dtype=np.float32)
     if bg.shape != (camera.height_px, camera.width_px):
         raise AnalysisError(
@@ -368,35 +438,42 @@ def prepare_background(background: np.ndarray, camera: CameraModel) -> Backgroun
     row0 = max(int(math.floor(top.min())) - SPILL_PX - 1, 0)
     row1 = min(int(math.ceil(bottom.max())) + SPILL_PX + 1, camera.height_px - 1)
     crop = bg[row0 : row1 + 1]
-    rows = np.arange(row0, row1 + 1, dtype=float)[:, None]
-
-    # Quadratic back-light per column fitted away from the walls (weighted normal equations).
-    t = (rows - axis[None, :]) / r_px
-    weight = ((rows > top + FIT_MARGIN_PX) & (rows < bottom - FIT_MARGIN_PX)).astype(float)
-    if np.any(weight.sum(axis=0) < 4):
-        raise AnalysisError("pipe interior narrower than 4 rows away from its walls")
-    design = np.stack([np.ones_like(t), t, t * t])  # (3, rows, W)
-    normal = np.einsum("irw,jrw,rw->wij", design, design, weight)
-    rhs = np.einsum("irw,rw,rw->wi", design, weight, crop.astype(float))
-    coef = np.linalg.solve(normal, rhs[..., None])[..., 0]  # (W, 3)
-    light = np.einsum("irw,wi->rw", design, coef)
     in_field = camera.column_to_x(u - 0.5) >= 0.0
-    if np.any(light[:, in_field] <= 1.0):
+    interior = (np.arange(row0, row1 + 1)[:, None] > top + FIT_MARGIN_PX) & (
+        np.arange(row0, row1 + 1)[:, None] < bottom - FIT_MARGIN_PX
+    )
+    if np.any(np.median(np.where(interior, crop, np.nan)[:, in_field], axis=0) <= 2.0):
         raise AnalysisError("background too dark inside the pipe: is the back-light on?")
-    light = np.maximum(light, 1.0)  # columns in front of the injector are not tracked
-
+    stripe = _stripe(crop)
+    usable = (crop >= 2.0) & (crop < SATURATED_DN) & (stripe < crop - stripe)
+    inverse = np.where(usable, 1.0 / np.maximum(crop - stripe, 1.0), 0.0).astype(np.float32)
     band_lo = np.maximum(np.ceil(top - SPILL_PX) - row0, 0).astype(np.int64)
     band_hi = np.minimum(np.floor(bottom + SPILL_PX) - row0, row1 - row0).astype(np.int64)
+    sigma = math.sqrt(max(blur_px, 0.3) ** 2 + 0.5)  # with the tracker's [1, 2, 1] smoothing
+    reach = int(np.clip(math.ceil(2.2 * sigma + 0.5), 3, 6))
     return Background(
         camera=camera,
         row0=row0,
         mean=np.ascontiguousarray(crop),
-        inverse_light=np.ascontiguousarray((1.0 / light).astype(np.float32)),
+        inverse=np.ascontiguousarray(inverse),
         band_lo=band_lo,
         band_hi=band_hi,
         in_field=in_field,
         axis_row_px=axis,
+        reach_px=reach,
+        wall_top_px=top - row0,
+        wall_bottom_px=bottom - row0,
     )
+
+
+def _stripe(crop: np.ndarray) -> np.ndarray:
+    """Light added by a specular stripe: where a column's background stands out by more
+    than 4 % above its running median over 9 rows (a bump narrower than that), else 0."""
+    pad = np.pad(crop, ((4, 4), (0, 0)), mode="edge")
+    smooth = np.median(np.lib.stride_tricks.sliding_window_view(pad, 9, axis=0), axis=-1)
+    bump = crop - smooth
+    level = float(np.median(crop))
+    return np.where(bump > 0.04 * level, bump, 0.0).astype(np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -448,77 +525,232 @@ class TrackedProfile:
 
 
 @numba.njit(cache=True)
+def _crossing(s: np.ndarray, near: int, lo: int, hi: int, level: float, rising: bool) -> float:
+    """Subpixel row nearest `near` where s crosses `level` (rising: s grows with the row)."""
+    best = -1.0
+    best_d = 1e9
+    for i in range(max(lo, 0), min(hi, s.size - 1)):
+        a, b = s[i], s[i + 1]
+        if (rising and a < level <= b) or (not rising and a >= level > b):
+            x = i + (level - a) / (b - a)
+            d = abs(x - near)
+            if d < best_d:
+                best_d = d
+                best = x
+    return best
+
+
+@numba.njit(cache=True)
 def _track_columns(
     image: np.ndarray,
     mean: np.ndarray,
-    inverse_light: np.ndarray,
+    inverse: np.ndarray,
     band_lo: np.ndarray,
     band_hi: np.ndarray,
     in_field: np.ndarray,
+    reach: int,
     min_contrast: float,
     min_width: float,
     max_width: float,
-    centre: np.ndarray,
-    width: np.ndarray,
+    top_edge: np.ndarray,
+    bottom_edge: np.ndarray,
     contrast: np.ndarray,
+    step_top: np.ndarray,
+    step_bottom: np.ndarray,
+    doubt: np.ndarray,
     status: np.ndarray,
 ) -> None:
-    """Per column: half-maximum edges of the smoothed absorption (module docstring)."""
+    """Per column: the rod's two edges (module docstring of `track_frame`)."""
     rows, cols = image.shape
     a = np.empty(rows)
+    good = np.empty(rows, dtype=np.bool_)
     s = np.empty(rows)
+    g = np.empty(rows)
     for j in range(cols):
-        centre[j] = np.nan
-        width[j] = np.nan
+        top_edge[j] = np.nan
+        bottom_edge[j] = np.nan
         contrast[j] = np.nan
+        doubt[j] = 0
         if not in_field[j]:
             status[j] = 4
             continue
         lo, hi = band_lo[j], band_hi[j]
+        # Absorption relative to the empty pipe; unusable pixels (saturated) bridged.
+        last = -1
         for i in range(lo, hi + 1):
-            a[i] = (mean[i, j] - image[i, j]) * inverse_light[i, j]
+            v = image[i, j]
+            w = inverse[i, j]
+            good[i] = w > 0.0 and v < 254.0
+            if good[i]:
+                a[i] = (mean[i, j] - v) * w
+                if last >= 0 and last < i - 1:
+                    for m in range(last + 1, i):
+                        f = (m - last) / (i - last)
+                        a[m] = a[last] * (1.0 - f) + a[i] * f
+                elif last < 0:
+                    for m in range(lo, i):
+                        a[m] = a[i]
+                last = i
+        if last < 0:
+            status[j] = 1
+            continue
+        for m in range(last + 1, hi + 1):
+            a[m] = a[last]
         s[lo] = a[lo]
         s[hi] = a[hi]
-        peak_i = lo
         for i in range(lo + 1, hi):
             s[i] = 0.25 * a[i - 1] + 0.5 * a[i] + 0.25 * a[i + 1]
-            if s[i] > s[peak_i]:
-                peak_i = i
-        peak = s[peak_i]
+        g[lo] = 0.0
+        g[hi] = 0.0
+        for i in range(lo + 1, hi):
+            g[i] = 0.5 * (s[i + 1] - s[i - 1])
+        # The rod: the strongest pair of a rising (top) and a falling (bottom) edge
+        # a plausible width apart.
+        w0 = int(math.floor(min_width))
+        w1 = int(math.ceil(max_width))
+        best = 0.0
+        bt = -1
+        bb = -1
+        for t in range(lo + 1, hi):
+            gt = g[t]
+            if gt <= 0.0:
+                continue
+            for b in range(t + w0, min(t + w1, hi - 1) + 1):
+                if g[b] < 0.0 and gt - g[b] > best:
+                    best = gt - g[b]
+                    bt = t
+                    bb = b
+        if bt < 0:
+            status[j] = 1
+            continue
+        peak = s[bt]
+        for i in range(bt, bb + 1):
+            if s[i] > peak:
+                peak = s[i]
         contrast[j] = peak
         if peak < min_contrast:
             status[j] = 1
             continue
-        half = 0.5 * peak
-        i = peak_i
-        while i > lo and s[i] >= half:
-            i -= 1
-        if s[i] >= half:
+        # Each edge at the half level of its own two plateaus (shading and a
+        # translucent rod make the levels differ from edge to edge).
+        mid = (bt + bb) // 2
+        out_t = s[max(bt - reach, lo)]
+        in_t = s[min(bt + reach, mid)]
+        out_b = s[min(bb + reach, hi)]
+        in_b = s[max(bb - reach, mid)]
+        top = _crossing(s, bt, bt - reach, min(bt + reach, mid), 0.5 * (out_t + in_t), True)
+        bottom = _crossing(s, bb, max(bb - reach, mid), bb + reach, 0.5 * (out_b + in_b), False)
+        if top < 0.0 or bottom < 0.0:
             status[j] = 5
             continue
-        top = i + (half - s[i]) / (s[i + 1] - s[i])
-        k = peak_i
-        while k < hi and s[k] >= half:
-            k += 1
-        if s[k] >= half:
-            status[j] = 5
-            continue
-        bottom = k - (half - s[k]) / (s[k - 1] - s[k])
+        # An edge next to unusable pixels is doubtful (bit 1: top, bit 2: bottom).
+        for i in range(max(int(top) - 2, lo), min(int(top) + 3, hi + 1)):
+            if not good[i]:
+                doubt[j] |= 1
+        for i in range(max(int(bottom) - 2, lo), min(int(bottom) + 3, hi + 1)):
+            if not good[i]:
+                doubt[j] |= 2
         # A second object above half the peak elsewhere in the column: ambiguous.
         other = False
         for m in range(lo, hi + 1):
-            if (m < i - 2 or m > k + 2) and s[m] >= half:
+            if (m < top - reach - 1 or m > bottom + reach + 1) and s[m] >= 0.5 * peak:
                 other = True
                 break
-        w = bottom - top
-        width[j] = w
-        if other:
-            status[j] = 3
-        elif w < min_width or w > max_width:
-            status[j] = 2
-        else:
-            status[j] = 0
-            centre[j] = 0.5 * (top + bottom)
+        top_edge[j] = top
+        bottom_edge[j] = bottom
+        step_top[j] = in_t - out_t
+        step_bottom[j] = in_b - out_b
+        status[j] = 3 if other else 0
+
+
+@functools.lru_cache(maxsize=32)
+def half_width_table(cam: CameraModel, rod_diameter_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(h_mid, half width): the silhouette's half-width in pixels against the apparent
+    height of its middle, for the rod lying on the wall (`CameraModel.project_tube`,
+    the mean over the rod in front of and behind the axis plane)."""
+    r = rod_diameter_m / 2
+    dr = cam.inner_radius_m - r
+    theta = np.linspace(0.0, math.pi, 181)
+    out_h, out_w = [], []
+    for sign in (1.0, -1.0):
+        pts = np.stack([np.full_like(theta, 0.1), sign * dr * np.sin(theta), -dr * np.cos(theta)])
+        if cam.view == "top":  # the same geometry seen from above: p = y, q = -z
+            pts = np.stack([pts[0], -pts[2], -sign * pts[1]])
+        probe = dataclasses.replace(cam, axis_row_px=None, tilt_rad=0.0)
+        u, v, half = probe.project_tube(pts, r)
+        out_h.append(-(v - probe.axis_rows(u)) * cam.pixel_size_m)
+        out_w.append(half)
+    h = 0.5 * (out_h[0] + out_h[1])
+    w = 0.5 * (out_w[0] + out_w[1])
+    order = np.argsort(h)
+    return h[order], w[order]
+
+
+def _running_median(values: np.ndarray, k: int = 3) -> np.ndarray:
+    pad = np.pad(values, k, mode="constant", constant_values=np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(np.lib.stride_tricks.sliding_window_view(pad, 2 * k + 1), axis=-1)
+
+
+def _centres(
+    top: np.ndarray,
+    bottom: np.ndarray,
+    steps: np.ndarray,
+    doubt: np.ndarray,
+    status: np.ndarray,
+    bg: Background,
+    cam: CameraModel,
+    rod_diameter_m: float | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre rows (crop rows), widths and statuses from the two edges per column.
+
+    * An edge within `reach_px` + 1.5 px of its wall (the rod resting on the bottom or
+      touching the top) whose step is under 70 % of the other edge's is not used:
+      there the back-light through the far wall can be as dark as a front-lit rod.
+      The centre is the inner edge plus the silhouette's half-width
+      (`half_width_table`, times sqrt(1 + slope^2) for a rod sloping in the image).
+    * An edge next to unusable pixels (a saturated stripe), or one that leaves the
+      line of its neighbours (chalk or dust on it) while the other edge stays on
+      theirs, is replaced in the same way; with both edges in doubt the column is
+      "truncated".
+    """
+    ok = status == OK
+    width = bottom - top
+    centre = 0.5 * (top + bottom)
+    if rod_diameter_m is None:
+        status = np.where(ok & (doubt != 0), TRUNCATED, status).astype(np.uint8)
+        return centre, width, status
+    h_tab, w_tab = half_width_table(cam, rod_diameter_m)
+    s = cam.pixel_size_m
+    axis = bg.axis_row_px - bg.row0
+
+    def half(c: np.ndarray) -> np.ndarray:
+        return np.interp((axis - c) * s, h_tab, w_tab)
+
+    # Edges that leave their neighbours' line while the other edge does not.
+    t_dev = np.abs(top - _running_median(np.where(ok, top, np.nan)))
+    b_dev = np.abs(bottom - _running_median(np.where(ok, bottom, np.nan)))
+    jump = 0.35
+    doubt = doubt | np.where(ok & (t_dev > jump) & (b_dev < jump), 1, 0).astype(np.uint8)
+    doubt = doubt | np.where(ok & (b_dev > jump) & (t_dev < jump), 2, 0).astype(np.uint8)
+    margin = bg.reach_px + 1.5
+    weak_top = ~(steps[0] >= 0.7 * steps[1])
+    weak_bottom = ~(steps[1] >= 0.7 * steps[0])
+    slope = np.gradient(np.where(ok, centre, np.nan))
+    stretch = np.sqrt(1.0 + np.nan_to_num(slope, nan=0.0) ** 2)
+    for _ in range(2):
+        hw = half(centre) * stretch
+        near_bottom = (top + 2 * hw > bg.wall_bottom_px - margin) & weak_bottom
+        near_top = (bottom - 2 * hw < bg.wall_top_px + margin) & weak_top
+        use_top = ((doubt == 2) | near_bottom) & ~near_top & (doubt & 1 == 0)
+        use_bottom = ((doubt == 1) | near_top) & ~near_bottom & (doubt & 2 == 0)
+        mid = 0.5 * (top + bottom)
+        centre = np.where(use_top, top + hw, np.where(use_bottom, bottom - hw, mid))
+    lost = ok & ((doubt == 3) | (near_top & near_bottom) | ((doubt != 0) & ~(use_top | use_bottom)))
+    status = np.where(lost, TRUNCATED, status).astype(np.uint8)
+    width = np.where(use_top | use_bottom, 2 * half(centre), width)
+    return centre, width, status
 
 
 def track_frame(
@@ -527,15 +759,27 @@ def track_frame(
     cam: CameraModel,
     *,
     rod_diameter_m: float | None = None,
-    min_contrast: float = 0.25,
+    min_contrast: float = 0.08,
     width_range: tuple[float, float] = (0.7, 1.6),
 ) -> TrackedProfile:
     """The rod's centre row and width per column of one grey frame.
 
+    Per column (numba kernel): the absorption A = 1 - image / background (the
+    empty pipe, so that the glass's own darkening, dust on the glass and uneven
+    light divide out; saturated pixels are bridged and flagged); smoothed by
+    [1, 2, 1]; the rod is the strongest pair of a rising and a falling edge of A
+    a plausible width apart; each edge lies where A crosses the half level of the
+    plateaus `reach_px` outside and inside it (shading, translucency and chalk
+    change the plateaus, not the edges). The centre is the middle of the two
+    edges; where one edge lies next to unusable pixels (a saturated specular
+    stripe) it is the other edge plus half the rod's width, the median width of
+    this frame's clean columns (or the nominal width).
+
     `background` is a prepared `Background` (fast) or the empty-pipe image (H, W).
     With `rod_diameter_m`, widths outside `width_range` times the rod's width in
     pixels are implausible (the upper bound allows a rod sloping in the image);
-    without it, widths from 2 px to 90 % of the pipe are accepted.
+    without it, widths from 2 px to 90 % of the pipe are accepted. Columns whose
+    peak absorption is below `min_contrast` see no rod.
     """
     bg = background if isinstance(background, Background) else prepare_background(background, cam)
     img = np.asarray(image)
@@ -543,37 +787,47 @@ def track_frame(
         raise AnalysisError(
             f"frame has shape {img.shape}: the camera needs ({cam.height_px}, {cam.width_px})"
         )
-    crop = img[bg.row0 : bg.row0 + bg.mean.shape[0]]
+    crop = img[bg.row0 : bg.row0 + bg.inverse.shape[0]]
     if rod_diameter_m is not None:
         nominal_px = rod_diameter_m / cam.pixel_size_m
         min_w, max_w = width_range[0] * nominal_px, width_range[1] * nominal_px
     else:
+        nominal_px = float("nan")
         min_w, max_w = 2.0, 0.9 * cam.pipe_inner_diameter_m / cam.pixel_size_m
     n = cam.width_px
-    centre = np.empty(n)
-    width = np.empty(n)
+    top = np.empty(n)
+    bottom = np.empty(n)
     contrast = np.empty(n)
+    doubt = np.empty(n, dtype=np.uint8)
     status = np.empty(n, dtype=np.uint8)
+    steps = np.full((2, n), np.nan)
     _track_columns(
         crop.astype(np.float32, copy=False),
         bg.mean,
-        bg.inverse_light,
+        bg.inverse,
         bg.band_lo,
         bg.band_hi,
         bg.in_field,
+        bg.reach_px,
         min_contrast,
         min_w,
         max_w,
-        centre,
-        width,
+        top,
+        bottom,
         contrast,
+        steps[0],
+        steps[1],
+        doubt,
         status,
     )
-    centre += bg.row0
+    centre, width, status = _centres(top, bottom, steps, doubt, status, bg, cam, rod_diameter_m)
+    bad = (status == OK) & ((width < min_w) | (width > max_w))
+    status = np.where(bad, BAD_WIDTH, status).astype(np.uint8)
+    centre = np.where(status == OK, centre + bg.row0, np.nan)
     return TrackedProfile(
         view=cam.view,
         centre_row_px=centre,
-        width_px=width,
+        width_px=np.where(np.isin(status, (OK, BAD_WIDTH, AMBIGUOUS)), width, np.nan),
         contrast=contrast,
         status=status,
         axis_row_px=bg.axis_row_px,
@@ -589,11 +843,12 @@ class Tracker:
         background: np.ndarray,
         *,
         rod_diameter_m: float | None = None,
-        min_contrast: float = 0.25,
+        min_contrast: float = 0.08,
     ) -> None:
         self.calibration = calibration
         self.camera = calibration.camera
-        self.background = prepare_background(background, self.camera)
+        blur = calibration.wall_fit["blur_px"] if calibration.wall_fit else 1.0
+        self.background = prepare_background(background, self.camera, blur_px=blur)
         self.rod_diameter_m = rod_diameter_m
         self.min_contrast = min_contrast
 
@@ -605,7 +860,7 @@ class Tracker:
         *,
         rod_diameter_m: float | None = None,
         nominal: CameraModel | None = None,
-        min_contrast: float = 0.25,
+        min_contrast: float = 0.08,
     ) -> Tracker:
         """Average empty-pipe frames, calibrate on them, and prepare the tracker."""
         bg = average_frames(frames)

@@ -51,6 +51,8 @@ from sim.errors import ConfigError
 
 TABLE_SIZE = 16001
 """Samples of the per-height optical tables over [-R_o, R_o]."""
+ROD_INDEX = 1.41
+"""Refractive index of the silicone (VPS) rod, for the light it transmits."""
 MAX_CROSSINGS = 4
 """Crossings of the rod with one plane x = const that are drawn (a rod folding back)."""
 
@@ -69,7 +71,7 @@ class Optics:
     """Relative change of the back-light from the left to the right edge."""
     vignetting: float = 0.0
     """Relative fall-off of the image at its corners (lens vignetting, all light)."""
-    rod_transmission: float = 0.03
+    rod_transmission: float = 0.0
     """Back-light transmitted through the rod along its diameter (Beer-Lambert)."""
     rod_front: float = 0.05
     """Front light reflected by the rod, relative to the back-light."""
@@ -89,7 +91,7 @@ class Optics:
     dust_radius_m: float = 0.12e-3
     specular_dn: float = 0.0
     """Peak of the highlight stripe reflected by the outer glass surface, grey levels."""
-    specular_height: float = 0.45
+    specular_height: float = 0.3
     """Apparent height of the stripe, as a fraction of R_o (+: above the axis)."""
     specular_width_m: float = 0.25e-3
     """Gaussian sigma of the stripe across the pipe."""
@@ -136,19 +138,17 @@ BASE = Optics()
 EFFECTS: dict[str, tuple[Optics, ...]] = {
     "fresnel": (BASE,),
     "shading": tuple(
-        dataclasses.replace(BASE, rod_transmission=0.35, rod_front=0.3, shading=g)
-        for g in (0.1, 0.25, 0.5)
+        dataclasses.replace(BASE, rod_front=0.45, shading=g) for g in (0.1, 0.25, 0.5)
     ),
     "specular": tuple(dataclasses.replace(BASE, specular_dn=a) for a in (30.0, 80.0, 200.0)),
     "dust": tuple(
         dataclasses.replace(
-            BASE, rod_transmission=0.4, rod_front=0.3, dust_near=k, dust_far=k, dust_opacity=op
+            BASE, rod_transmission=0.1, rod_front=0.4, dust_near=k, dust_far=k, dust_opacity=op
         )
-        for k, op in ((0.5, 0.4), (1.5, 0.6), (3.0, 0.8))
+        for k, op in ((0.3, 0.4), (1.0, 0.6), (2.0, 0.7))
     ),
     "chalk": tuple(
-        dataclasses.replace(BASE, rod_transmission=0.2, rod_front=0.2, chalk_coverage=c)
-        for c in (0.1, 0.25, 0.4)
+        dataclasses.replace(BASE, rod_front=0.3, chalk_coverage=c) for c in (0.1, 0.25, 0.4)
     ),
     "illumination": tuple(
         dataclasses.replace(BASE, gradient=g, vignetting=v)
@@ -159,15 +159,12 @@ EFFECTS: dict[str, tuple[Optics, ...]] = {
         dataclasses.replace(BASE, speed_m_s=0.2, exposure_s=e) for e in (1 / 500, 1 / 120, 1 / 60)
     ),
     "roll": tuple(dataclasses.replace(BASE, roll_deg=r) for r in (0.25, 0.5, 1.0)),
-    "low_contrast": tuple(
-        dataclasses.replace(BASE, rod_transmission=t, rod_front=f)
-        for t, f in ((0.45, 0.15), (0.55, 0.2), (0.65, 0.2))
-    ),
+    "low_contrast": tuple(dataclasses.replace(BASE, rod_front=f) for f in (0.3, 0.5, 0.7)),
     "all": (
         dataclasses.replace(
             BASE,
-            rod_transmission=0.45,
-            rod_front=0.25,
+            rod_transmission=0.05,
+            rod_front=0.5,
             shading=0.25,
             specular_dn=120.0,
             dust_near=1.0,
@@ -376,6 +373,7 @@ def _trace(
     best_t = 1e30
     best = -1
     chord = 0.0
+    impact = 0.0
     # World coordinates of the ray: side view p = z, q = y; top view p = y, q = -z.
     g = int(round((x - x_shift - cx0) / cdx))
     if 0 <= g < count.size:
@@ -404,11 +402,15 @@ def _trace(
             if disc <= 0.0 or qa <= 0.0:
                 continue
             root = math.sqrt(disc)
-            t_in = (-qb - root) / qa
-            if t_in < best_t and -half <= t_in <= half:
+            # The locally straight tube may poke through the wall where the rod
+            # touches it: the ray hits if its chord through the tube meets the interior.
+            t_in = max((-qb - root) / qa, -half)
+            t_out = (-qb + root) / qa
+            if t_in < best_t and t_in <= half and t_out >= -half:
                 best_t = t_in
                 best = k
                 chord = 2.0 * root / qa
+                impact = math.sqrt(max(qc + radius * radius - qb * qb / qa, 0.0)) / radius
     tn = _lookup(t_near, tab_h0, tab_dh, h)
     if best < 0:
         return _lookup(t_bg, tab_h0, tab_dh, h) * dn * df, 0
@@ -433,7 +435,16 @@ def _trace(
     n_across = nx
     lit = params[3] * n_across + params[4] * n_up
     front = params[1] * (1.0 + params[2] * lit)
-    transmitted = params[0] ** (chord / (2.0 * radius)) * _far_normal(t_far) * df
+    # Light through the rod: Beer-Lambert along the chord, Fresnel in and out of a
+    # cylinder of index ROD_INDEX at the impact parameter b, and the turn 2 (i - t)
+    # it gives the ray, on top of the pipe's own (the diffuser must still be seen).
+    b = min(impact, 1.0)
+    inc = math.asin(b)
+    ref = math.asin(b / ROD_INDEX)
+    t_rod = _fresnel(1.0, ROD_INDEX, inc) ** 2
+    turn = abs(2.0 * alpha) + 2.0 * (inc - ref)
+    accept = _acceptance(turn, params[6], params[7])
+    transmitted = params[0] ** (chord / (2.0 * radius)) * t_rod * accept * _far_normal(t_far) * df
     value = tn * dn * (front + transmitted)
     # Chalk: a spot map over (arc length, azimuth about the tangent).
     if chalk.shape[0] > 1:
@@ -449,9 +460,107 @@ def _trace(
 
 
 @numba.njit(cache=True)
+def _fresnel(n1: float, n2: float, inc: float) -> float:
+    st = n1 / n2 * math.sin(inc)
+    if st >= 1.0:
+        return 0.0
+    ci, ct = math.cos(inc), math.sqrt(1.0 - st * st)
+    rs = (n1 * ci - n2 * ct) / (n1 * ci + n2 * ct)
+    rp = (n2 * ci - n1 * ct) / (n2 * ci + n1 * ct)
+    return 1.0 - 0.5 * (rs * rs + rp * rp)
+
+
+@numba.njit(cache=True)
+def _acceptance(turn: float, half: float, edge: float) -> float:
+    t = min(max((abs(turn) - half) / edge, 0.0), 1.0)
+    c = math.cos(0.5 * math.pi * t)
+    return c * c
+
+
+@numba.njit(cache=True)
 def _far_normal(t_far: np.ndarray) -> float:
     """The far wall's transmission at normal incidence (light through the rod is diffuse)."""
     return t_far[t_far.size // 2]
+
+
+@numba.njit(cache=True)
+def _pixel_mean(
+    du,
+    dv,
+    ss_v,
+    ss_u,
+    pixel,
+    field_start,
+    centre_col,
+    cos_r,
+    sin_r,
+    side,
+    ri,
+    ro,
+    tab_h0,
+    tab_dh,
+    t_bg,
+    t_near,
+    t_far,
+    t_alpha,
+    cross,
+    count,
+    cx0,
+    cdx,
+    x_shifts,
+    radius,
+    params,
+    dust_n,
+    dust_f,
+    dust_geo,
+    chalk,
+    chalk_geo,
+    injector_transmission,
+):  # type: ignore[no-untyped-def]
+    """Mean radiance of ss_v x ss_u rays over one pixel and the exposure's sub-frames, and
+    whether some rays hit the rod and others did not."""
+    total = 0.0
+    hits = 0
+    for a in range(ss_v):
+        for b in range(ss_u):
+            uu = du + (b + 0.5) / ss_u - 0.5
+            vv = dv - ((a + 0.5) / ss_v - 0.5)
+            xi = uu * cos_r + vv * sin_r
+            et = -uu * sin_r + vv * cos_r
+            x = field_start + (centre_col + xi + 0.5) * pixel
+            h = et * pixel
+            for m in range(x_shifts.size):
+                v, hit = _trace(
+                    x,
+                    h,
+                    side,
+                    ri,
+                    ro,
+                    tab_h0,
+                    tab_dh,
+                    t_bg,
+                    t_near,
+                    t_far,
+                    t_alpha,
+                    cross,
+                    count,
+                    cx0,
+                    cdx,
+                    x_shifts[m],
+                    radius,
+                    params,
+                    dust_n,
+                    dust_f,
+                    dust_geo,
+                    chalk,
+                    chalk_geo,
+                )
+                if x < 0:
+                    v *= injector_transmission
+                total += v
+                hits += hit
+    n = ss_v * ss_u * x_shifts.size
+    return total / n, 0 < hits < n
 
 
 @numba.njit(cache=True)
@@ -492,7 +601,6 @@ def _render(
 ) -> None:
     """Mean radiance (relative to the back-light) over ss_v x ss_u rays per pixel, and over
     the sub-frames of the exposure (the rod shifted by each of x_shifts)."""
-    n_rays = ss_v * ss_u * x_shifts.size
     for row in range(height):
         for col in range(width):
             # Skip pixels far outside the pipe quickly (their rays see the board).
@@ -504,45 +612,42 @@ def _render(
                 xx = field_start + (centre_col + xi + 0.5) * pixel
                 out[row, col] = injector_transmission if xx < 0 else 1.0
                 continue
-            total = 0.0
-            for a in range(ss_v):
-                for b in range(ss_u):
-                    uu = du + (b + 0.5) / ss_u - 0.5
-                    vv = dv - ((a + 0.5) / ss_v - 0.5)
-                    xi = uu * cos_r + vv * sin_r
-                    et = -uu * sin_r + vv * cos_r
-                    x = field_start + (centre_col + xi + 0.5) * pixel
-                    h = et * pixel
-                    for m in range(x_shifts.size):
-                        v, _ = _trace(
-                            x,
-                            h,
-                            side,
-                            ri,
-                            ro,
-                            tab_h0,
-                            tab_dh,
-                            t_bg,
-                            t_near,
-                            t_far,
-                            t_alpha,
-                            cross,
-                            count,
-                            cx0,
-                            cdx,
-                            x_shifts[m],
-                            radius,
-                            params,
-                            dust_n,
-                            dust_f,
-                            dust_geo,
-                            chalk,
-                            chalk_geo,
-                        )
-                        if x < 0:
-                            v *= injector_transmission
-                        total += v
-            out[row, col] = total / n_rays
+            args = (
+                pixel,
+                field_start,
+                centre_col,
+                cos_r,
+                sin_r,
+                side,
+                ri,
+                ro,
+                tab_h0,
+                tab_dh,
+                t_bg,
+                t_near,
+                t_far,
+                t_alpha,
+                cross,
+                count,
+                cx0,
+                cdx,
+                x_shifts,
+                radius,
+                params,
+                dust_n,
+                dust_f,
+                dust_geo,
+                chalk,
+                chalk_geo,
+                injector_transmission,
+            )
+            value, mixed = _pixel_mean(du, dv, ss_v, ss_u, *args)
+            # Pixels crossed by a wall or by the rod's edge: 4x the rays along the rows.
+            e_hi = (abs(eta) + 1.0) * pixel
+            e_lo = (abs(eta) - 1.0) * pixel
+            if mixed or (e_lo < ri < e_hi) or (e_lo < ro < e_hi):
+                value, _ = _pixel_mean(du, dv, 4 * ss_v, ss_u, *args)
+            out[row, col] = value
 
 
 @numba.njit(cache=True)
