@@ -55,6 +55,10 @@ SPILL_PX = 4
 """Rows beyond the apparent inner walls that are searched (blur spills the rod there)."""
 FIT_MARGIN_PX = 3
 """Rows next to the walls left out of the interior's brightness check."""
+NEIGHBOURS = 6
+"""Columns either side whose running median an edge is checked against."""
+EDGE_JUMP_PX = 0.35
+"""An edge this far off its neighbours' median (and the other edge not) is replaced."""
 SATURATED_DN = 250.0
 """Background pixels this bright (a specular stripe) carry no measurement."""
 
@@ -635,9 +639,14 @@ def _track_columns(
         # translucent rod make the levels differ from edge to edge).
         mid = (bt + bb) // 2
         out_t = s[max(bt - reach, lo)]
-        in_t = s[min(bt + reach, mid)]
         out_b = s[min(bb + reach, hi)]
-        in_b = s[max(bb - reach, mid)]
+        # Inside: the most absorbing level within reach (a chalk spot is lighter).
+        in_t = s[min(bt + 2, mid)]
+        for i in range(bt + 2, min(bt + reach, mid) + 1):
+            in_t = max(in_t, s[i])
+        in_b = s[max(bb - 2, mid)]
+        for i in range(max(bb - reach, mid), bb - 1):
+            in_b = max(in_b, s[i])
         top = _crossing(s, bt, bt - reach, min(bt + reach, mid), 0.5 * (out_t + in_t), True)
         bottom = _crossing(s, bb, max(bb - reach, mid), bb + reach, 0.5 * (out_b + in_b), False)
         if top < 0.0 or bottom < 0.0:
@@ -728,28 +737,37 @@ def _centres(
     def half(c: np.ndarray) -> np.ndarray:
         return np.interp((axis - c) * s, h_tab, w_tab)
 
-    # Edges that leave their neighbours' line while the other edge does not.
-    t_dev = np.abs(top - _running_median(np.where(ok, top, np.nan)))
-    b_dev = np.abs(bottom - _running_median(np.where(ok, bottom, np.nan)))
-    jump = 0.35
-    doubt = doubt | np.where(ok & (t_dev > jump) & (b_dev < jump), 1, 0).astype(np.uint8)
-    doubt = doubt | np.where(ok & (b_dev > jump) & (t_dev < jump), 2, 0).astype(np.uint8)
+    # Edges that leave their neighbours' line (chalk or dust on them) while the other
+    # edge stays on it; the local width of the clean columns replaces them.
+    k = NEIGHBOURS
+    t_dev = np.abs(top - _running_median(np.where(ok, top, np.nan), k))
+    b_dev = np.abs(bottom - _running_median(np.where(ok, bottom, np.nan), k))
+    jump = EDGE_JUMP_PX
+    off_line = ok & ((t_dev > jump) | (b_dev > jump))
+    doubt = doubt | np.where(ok & (t_dev > jump) & (b_dev <= jump), 1, 0).astype(np.uint8)
+    doubt = doubt | np.where(ok & (b_dev > jump) & (t_dev <= jump), 2, 0).astype(np.uint8)
+    doubt = doubt | np.where(off_line & (t_dev > jump) & (b_dev > jump), 3, 0).astype(np.uint8)
+    local_width = _running_median(np.where(ok & (doubt == 0), width, np.nan), 2 * k)
     margin = bg.reach_px + 1.5
     weak_top = ~(steps[0] >= 0.7 * steps[1])
     weak_bottom = ~(steps[1] >= 0.7 * steps[0])
     slope = np.gradient(np.where(ok, centre, np.nan))
     stretch = np.sqrt(1.0 + np.nan_to_num(slope, nan=0.0) ** 2)
+    use_top = use_bottom = near_top = near_bottom = np.zeros(top.size, bool)
     for _ in range(2):
         hw = half(centre) * stretch
         near_bottom = (top + 2 * hw > bg.wall_bottom_px - margin) & weak_bottom
         near_top = (bottom - 2 * hw < bg.wall_top_px + margin) & weak_top
         use_top = ((doubt == 2) | near_bottom) & ~near_top & (doubt & 1 == 0)
         use_bottom = ((doubt == 1) | near_top) & ~near_bottom & (doubt & 2 == 0)
+        # Near a wall the model's width; elsewhere the clean neighbours' (if any).
+        near = near_top | near_bottom
+        hw_sub = np.where(near | ~np.isfinite(local_width), hw, 0.5 * local_width)
         mid = 0.5 * (top + bottom)
-        centre = np.where(use_top, top + hw, np.where(use_bottom, bottom - hw, mid))
+        centre = np.where(use_top, top + hw_sub, np.where(use_bottom, bottom - hw_sub, mid))
     lost = ok & ((doubt == 3) | (near_top & near_bottom) | ((doubt != 0) & ~(use_top | use_bottom)))
     status = np.where(lost, TRUNCATED, status).astype(np.uint8)
-    width = np.where(use_top | use_bottom, 2 * half(centre), width)
+    width = np.where(use_top | use_bottom, 2 * hw_sub, width)
     return centre, width, status
 
 

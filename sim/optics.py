@@ -81,8 +81,9 @@ class Optics:
     """Direction of the front light in the image plane (90: from the image's top)."""
     chalk_coverage: float = 0.0
     """Fraction of the rod's surface covered by chalk spots."""
-    chalk_level: float = 0.9
-    """Chalk's brightness relative to the back-light."""
+    chalk_level: float = 2.0
+    """Chalk's brightness relative to the rod's front-lit surface (its albedo over the
+    rod's; the result is capped at 0.95 of the back-light)."""
     dust_near: float = 0.0
     """Dust spots per mm^2 on the near glass (in front of the rod)."""
     dust_far: float = 0.0
@@ -118,9 +119,10 @@ class Optics:
             _check(f"optics.{name}", getattr(self, name), 0.0, 1000.0, lo_open=False)
         for name in ("gradient", "vignetting"):
             _check(f"optics.{name}", getattr(self, name), 0.0, 0.9, lo_open=False)
-        for name in ("rod_transmission", "rod_front", "chalk_coverage", "chalk_level"):
+        for name in ("rod_transmission", "rod_front", "chalk_coverage"):
             _check(f"optics.{name}", getattr(self, name), 0.0, 1.0, lo_open=False)
         _check("optics.dust_opacity", self.dust_opacity, 0.0, 1.0, lo_open=False)
+        _check("optics.chalk_level", self.chalk_level, 0.0, 20.0, lo_open=False)
         _check("optics.shading", self.shading, 0.0, 4.0, lo_open=False)
         for name in ("dust_near", "dust_far", "speed_m_s", "defocus_px", "blur_px"):
             _check(f"optics.{name}", getattr(self, name), 0.0, 100.0, lo_open=False)
@@ -797,7 +799,7 @@ def make_scene(cam: CameraModel, optics: Optics = BASE, rod_length_m: float = 3.
     if optics.chalk_coverage > 0:
         ds = 0.1e-3
         n_s, n_psi = int(rod_length_m / ds) + 1, 64
-        noise = rng.standard_normal((n_s // 4 + 2, n_psi // 4 + 1))
+        noise = rng.standard_normal((n_s // 8 + 2, n_psi // 8 + 1))  # blotches ~1 mm
         big = cv2.resize(noise.astype(np.float32), (n_psi, n_s), interpolation=cv2.INTER_CUBIC)
         level = np.quantile(big, 1 - optics.chalk_coverage)
         chalk = 1.0 - np.clip((big - level) * 3.0, 0, 1).astype(float)
@@ -818,7 +820,7 @@ def _params(optics: Optics) -> np.ndarray:
             k,
             math.cos(ang),
             math.sin(ang),
-            optics.chalk_level,
+            min(optics.chalk_level * optics.rod_front, 0.95),
         ]
     )
 
