@@ -29,7 +29,6 @@ import dataclasses
 import functools
 import json
 import math
-import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -348,7 +347,7 @@ def _fit_optics(
 ) -> WallFit | None:
     """The wall fit of `analysis.wallfit` from the edge-based first guess, or None when
     the background is not the picture of a glass pipe it models (residual too large,
-    or the fit ran away from the edges by more than 15 %)."""
+    or the fit ran a third away from the edges' first guess)."""
     width = bg.shape[1]
     u = np.arange(width)
     # Columns clear of the injector's face (dark): its block would not fit.
@@ -368,7 +367,7 @@ def _fit_optics(
         return None
     if fit.relative_residual > OPTICS_FIT_MAX_RESIDUAL:
         return None
-    if not 0.85 < fit.inner_radius_px / half_px < 1.15:
+    if not 0.75 < fit.inner_radius_px / half_px < 1.33:
         return None
     return fit
 
@@ -419,6 +418,15 @@ class Background:
     wall_top_px: np.ndarray
     """Rows of the apparent inner walls per column (crop rows), float64 (W,)."""
     wall_bottom_px: np.ndarray
+
+    @functools.cached_property
+    def mean_cols(self) -> np.ndarray:
+        """`mean` column by column (W, rows): the kernel walks down the columns."""
+        return np.ascontiguousarray(self.mean.T)
+
+    @functools.cached_property
+    def inverse_cols(self) -> np.ndarray:
+        return np.ascontiguousarray(self.inverse.T)
 
 
 def prepare_background(
@@ -528,7 +536,7 @@ class TrackedProfile:
         return np.stack([camera.column_to_x(u), height])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _crossing(s: np.ndarray, near: int, lo: int, hi: int, level: float, rising: bool) -> float:
     """Subpixel row nearest `near` where s crosses `level` (rising: s grows with the row)."""
     best = -1.0
@@ -544,7 +552,7 @@ def _crossing(s: np.ndarray, near: int, lo: int, hi: int, level: float, rising: 
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _track_columns(
     image: np.ndarray,
     mean: np.ndarray,
@@ -564,12 +572,15 @@ def _track_columns(
     doubt: np.ndarray,
     status: np.ndarray,
 ) -> None:
-    """Per column: the rod's two edges (module docstring of `track_frame`)."""
-    rows, cols = image.shape
+    """Per column: the rod's two edges (`track_frame`); image, mean and inverse are
+    transposed crops (W, rows)."""
+    cols, rows = image.shape
     a = np.empty(rows)
     good = np.empty(rows, dtype=np.bool_)
     s = np.empty(rows)
     g = np.empty(rows)
+    ups = np.empty(32, dtype=np.int64)
+    downs = np.empty(32, dtype=np.int64)
     for j in range(cols):
         top_edge[j] = np.nan
         bottom_edge[j] = np.nan
@@ -582,11 +593,11 @@ def _track_columns(
         # Absorption relative to the empty pipe; unusable pixels (saturated) bridged.
         last = -1
         for i in range(lo, hi + 1):
-            v = image[i, j]
-            w = inverse[i, j]
+            v = image[j, i]
+            w = inverse[j, i]
             good[i] = w > 0.0 and v < 254.0
             if good[i]:
-                a[i] = (mean[i, j] - v) * w
+                a[i] = (mean[j, i] - v) * w
                 if last >= 0 and last < i - 1:
                     for m in range(last + 1, i):
                         f = (m - last) / (i - last)
@@ -600,30 +611,38 @@ def _track_columns(
             continue
         for m in range(last + 1, hi + 1):
             a[m] = a[last]
+        # Smoothing [1, 2, 1], central gradient and its local extremes in one sweep.
         s[lo] = a[lo]
         s[hi] = a[hi]
-        for i in range(lo + 1, hi):
-            s[i] = 0.25 * a[i - 1] + 0.5 * a[i] + 0.25 * a[i + 1]
         g[lo] = 0.0
         g[hi] = 0.0
+        n_up = 0
+        n_down = 0
+        s[lo + 1] = 0.25 * a[lo] + 0.5 * a[lo + 1] + 0.25 * a[lo + 2]
+        for i in range(lo + 2, hi):
+            s[i] = 0.25 * a[i - 1] + 0.5 * a[i] + 0.25 * a[i + 1]
+            g[i - 1] = 0.5 * (s[i] - s[i - 2])
+        g[hi - 1] = 0.5 * (s[hi] - s[hi - 2])
         for i in range(lo + 1, hi):
-            g[i] = 0.5 * (s[i + 1] - s[i - 1])
-        # The rod: the strongest pair of a rising (top) and a falling (bottom) edge
-        # a plausible width apart.
-        w0 = int(math.floor(min_width))
-        w1 = int(math.ceil(max_width))
+            gi = g[i]
+            if gi > 0.0:
+                if gi >= g[i - 1] and gi > g[i + 1] and n_up < ups.size:
+                    ups[n_up] = i
+                    n_up += 1
+            elif gi < 0.0 and gi <= g[i - 1] and gi < g[i + 1] and n_down < downs.size:
+                downs[n_down] = i
+                n_down += 1
         best = 0.0
         bt = -1
         bb = -1
-        for t in range(lo + 1, hi):
-            gt = g[t]
-            if gt <= 0.0:
-                continue
-            for b in range(t + w0, min(t + w1, hi - 1) + 1):
-                if g[b] < 0.0 and gt - g[b] > best:
-                    best = gt - g[b]
+        for p in range(n_up):
+            t = ups[p]
+            for q in range(n_down):
+                d = downs[q] - t
+                if min_width - 1.0 <= d <= max_width + 1.0 and g[t] - g[downs[q]] > best:
+                    best = g[t] - g[downs[q]]
                     bt = t
-                    bb = b
+                    bb = downs[q]
         if bt < 0:
             status[j] = 1
             continue
@@ -653,10 +672,10 @@ def _track_columns(
             status[j] = 5
             continue
         # An edge next to unusable pixels is doubtful (bit 1: top, bit 2: bottom).
-        for i in range(max(int(top) - 2, lo), min(int(top) + 3, hi + 1)):
+        for i in range(max(int(top) - reach, lo), min(int(top) + reach + 1, hi + 1)):
             if not good[i]:
                 doubt[j] |= 1
-        for i in range(max(int(bottom) - 2, lo), min(int(bottom) + 3, hi + 1)):
+        for i in range(max(int(bottom) - reach, lo), min(int(bottom) + reach + 1, hi + 1)):
             if not good[i]:
                 doubt[j] |= 2
         # A second object above half the peak elsewhere in the column: ambiguous.
@@ -692,14 +711,134 @@ def half_width_table(cam: CameraModel, rod_diameter_m: float) -> tuple[np.ndarra
     h = 0.5 * (out_h[0] + out_h[1])
     w = 0.5 * (out_w[0] + out_w[1])
     order = np.argsort(h)
-    return h[order], w[order]
+    grid = np.linspace(h.min(), h.max(), 257)  # uniform: the kernel interpolates directly
+    return grid, np.interp(grid, h[order], w[order])
 
 
+@numba.njit(cache=True)
 def _running_median(values: np.ndarray, k: int = 3) -> np.ndarray:
-    pad = np.pad(values, k, mode="constant", constant_values=np.nan)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(np.lib.stride_tricks.sliding_window_view(pad, 2 * k + 1), axis=-1)
+    """Median of the finite values among each element's 2k + 1 neighbours (NaN if none)."""
+    n = values.size
+    out = np.empty(n)
+    buf = np.empty(2 * k + 1)
+    for j in range(n):
+        m = 0
+        for i in range(max(j - k, 0), min(j + k + 1, n)):
+            v = values[i]
+            if v == v:  # insertion sort of the finite values
+                p = m
+                while p > 0 and buf[p - 1] > v:
+                    buf[p] = buf[p - 1]
+                    p -= 1
+                buf[p] = v
+                m += 1
+        if m == 0:
+            out[j] = np.nan
+        elif m % 2 == 1:
+            out[j] = buf[m // 2]
+        else:
+            out[j] = 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _centre_kernel(
+    top: np.ndarray,
+    bottom: np.ndarray,
+    step_top: np.ndarray,
+    step_bottom: np.ndarray,
+    doubt: np.ndarray,
+    status: np.ndarray,
+    axis: np.ndarray,
+    wall_top: np.ndarray,
+    wall_bottom: np.ndarray,
+    h_tab_px: np.ndarray,
+    w_tab: np.ndarray,
+    margin: float,
+    k: int,
+    jump: float,
+    centre: np.ndarray,
+    width: np.ndarray,
+) -> None:
+    """The rules of `_centres`, column by column (status updated in place)."""
+    n = top.size
+    ok = status == 0
+    t_med = _running_median(np.where(ok, top, np.nan), k)
+    b_med = _running_median(np.where(ok, bottom, np.nan), k)
+    for j in range(n):
+        width[j] = bottom[j] - top[j]
+        centre[j] = 0.5 * (top[j] + bottom[j])
+        if not ok[j]:
+            continue
+        t_off = abs(top[j] - t_med[j]) > jump
+        b_off = abs(bottom[j] - b_med[j]) > jump
+        if t_off and not b_off:
+            doubt[j] |= 1
+        elif b_off and not t_off:
+            doubt[j] |= 2
+        elif t_off and b_off:
+            doubt[j] = 3
+    clean = np.where(ok & (doubt == 0), width, np.nan)
+    local = _running_median(clean, k)
+    # Beyond the window: between the nearest clean columns.
+    last = -1
+    for j in range(n):
+        if clean[j] == clean[j]:
+            if last >= 0 and j - last > 1:
+                for m in range(last + 1, j):
+                    if local[m] != local[m]:
+                        f = (m - last) / (j - last)
+                        local[m] = clean[last] * (1 - f) + clean[j] * f
+            elif last < 0:
+                for m in range(j):
+                    if local[m] != local[m]:
+                        local[m] = clean[j]
+            last = j
+    if last >= 0:
+        for m in range(last + 1, n):
+            if local[m] != local[m]:
+                local[m] = clean[last]
+    for j in range(n):
+        if not ok[j]:
+            continue
+        # Slope of the rod in the image from the neighbours' midpoints.
+        a = j - 1 if j > 0 and ok[j - 1] else j
+        b = j + 1 if j < n - 1 and ok[j + 1] else j
+        slope = 0.0
+        if b > a:
+            slope = (centre[b] - centre[a]) / (b - a)
+        stretch = math.sqrt(1.0 + slope * slope)
+        weak_top = not (step_top[j] >= 0.7 * step_bottom[j])
+        weak_bottom = not (step_bottom[j] >= 0.7 * step_top[j])
+        c = centre[j]
+        use_top = use_bottom = near_top = near_bottom = False
+        hw_sub = 0.0
+        for _ in range(2):
+            f = (axis[j] - c - h_tab_px[0]) / (h_tab_px[1] - h_tab_px[0])
+            f = min(max(f, 0.0), w_tab.size - 1.001)
+            i0 = int(f)
+            hw = (w_tab[i0] + (f - i0) * (w_tab[i0 + 1] - w_tab[i0])) * stretch
+            near_bottom = (top[j] + 2 * hw > wall_bottom[j] - margin) and weak_bottom
+            near_top = (bottom[j] - 2 * hw < wall_top[j] + margin) and weak_top
+            use_top = ((doubt[j] == 2) or near_bottom) and not near_top and (doubt[j] & 1) == 0
+            use_bottom = ((doubt[j] == 1) or near_top) and not near_bottom and (doubt[j] & 2) == 0
+            near = near_top or near_bottom
+            hw_sub = hw if (near or local[j] != local[j]) else 0.5 * local[j]
+            if use_top:
+                c = top[j] + hw_sub
+            elif use_bottom:
+                c = bottom[j] - hw_sub
+            else:
+                c = 0.5 * (top[j] + bottom[j])
+        centre[j] = c
+        if use_top or use_bottom:
+            width[j] = 2 * hw_sub
+        if (
+            doubt[j] == 3
+            or (near_top and near_bottom)
+            or (doubt[j] != 0 and not (use_top or use_bottom))
+        ):
+            status[j] = 5
 
 
 def _centres(
@@ -725,49 +864,31 @@ def _centres(
       "truncated".
     """
     ok = status == OK
-    width = bottom - top
-    centre = 0.5 * (top + bottom)
     if rod_diameter_m is None:
         status = np.where(ok & (doubt != 0), TRUNCATED, status).astype(np.uint8)
-        return centre, width, status
+        return 0.5 * (top + bottom), bottom - top, status
     h_tab, w_tab = half_width_table(cam, rod_diameter_m)
-    s = cam.pixel_size_m
-    axis = bg.axis_row_px - bg.row0
-
-    def half(c: np.ndarray) -> np.ndarray:
-        return np.interp((axis - c) * s, h_tab, w_tab)
-
-    # Edges that leave their neighbours' line (chalk or dust on them) while the other
-    # edge stays on it; the local width of the clean columns replaces them.
-    k = NEIGHBOURS
-    t_dev = np.abs(top - _running_median(np.where(ok, top, np.nan), k))
-    b_dev = np.abs(bottom - _running_median(np.where(ok, bottom, np.nan), k))
-    jump = EDGE_JUMP_PX
-    off_line = ok & ((t_dev > jump) | (b_dev > jump))
-    doubt = doubt | np.where(ok & (t_dev > jump) & (b_dev <= jump), 1, 0).astype(np.uint8)
-    doubt = doubt | np.where(ok & (b_dev > jump) & (t_dev <= jump), 2, 0).astype(np.uint8)
-    doubt = doubt | np.where(off_line & (t_dev > jump) & (b_dev > jump), 3, 0).astype(np.uint8)
-    local_width = _running_median(np.where(ok & (doubt == 0), width, np.nan), 2 * k)
-    margin = bg.reach_px + 1.5
-    weak_top = ~(steps[0] >= 0.7 * steps[1])
-    weak_bottom = ~(steps[1] >= 0.7 * steps[0])
-    slope = np.gradient(np.where(ok, centre, np.nan))
-    stretch = np.sqrt(1.0 + np.nan_to_num(slope, nan=0.0) ** 2)
-    use_top = use_bottom = near_top = near_bottom = np.zeros(top.size, bool)
-    for _ in range(2):
-        hw = half(centre) * stretch
-        near_bottom = (top + 2 * hw > bg.wall_bottom_px - margin) & weak_bottom
-        near_top = (bottom - 2 * hw < bg.wall_top_px + margin) & weak_top
-        use_top = ((doubt == 2) | near_bottom) & ~near_top & (doubt & 1 == 0)
-        use_bottom = ((doubt == 1) | near_top) & ~near_bottom & (doubt & 2 == 0)
-        # Near a wall the model's width; elsewhere the clean neighbours' (if any).
-        near = near_top | near_bottom
-        hw_sub = np.where(near | ~np.isfinite(local_width), hw, 0.5 * local_width)
-        mid = 0.5 * (top + bottom)
-        centre = np.where(use_top, top + hw_sub, np.where(use_bottom, bottom - hw_sub, mid))
-    lost = ok & ((doubt == 3) | (near_top & near_bottom) | ((doubt != 0) & ~(use_top | use_bottom)))
-    status = np.where(lost, TRUNCATED, status).astype(np.uint8)
-    width = np.where(use_top | use_bottom, 2 * hw_sub, width)
+    centre = np.empty(top.size)
+    width = np.empty(top.size)
+    status = status.copy()
+    _centre_kernel(
+        top,
+        bottom,
+        steps[0],
+        steps[1],
+        doubt.copy(),
+        status,
+        bg.axis_row_px - bg.row0,
+        bg.wall_top_px,
+        bg.wall_bottom_px,
+        h_tab / cam.pixel_size_m,
+        w_tab,
+        bg.reach_px + 1.5,
+        NEIGHBOURS,
+        EDGE_JUMP_PX,
+        centre,
+        width,
+    )
     return centre, width, status
 
 
@@ -820,9 +941,9 @@ def track_frame(
     status = np.empty(n, dtype=np.uint8)
     steps = np.full((2, n), np.nan)
     _track_columns(
-        crop.astype(np.float32, copy=False),
-        bg.mean,
-        bg.inverse,
+        np.ascontiguousarray(crop.T, dtype=np.float32),
+        bg.mean_cols,
+        bg.inverse_cols,
         bg.band_lo,
         bg.band_hi,
         bg.in_field,

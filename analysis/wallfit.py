@@ -24,6 +24,7 @@ glass bands).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -51,6 +52,8 @@ class WallFit:
     """R_o / R_i."""
     diffuser_half_angle_deg: float
     diffuser_edge_deg: float
+    defocus_px: float
+    """Radius of the defocus disc (its line spread is a semicircle) besides the Gaussian."""
     relative_residual: float
     """Rms residual / mean level of the profiles (robust weights)."""
 
@@ -73,6 +76,7 @@ class WallFit:
         )
 
 
+@functools.lru_cache(maxsize=64)
 def transmission_profile(
     base: CameraModel, outer_ratio: float, half_angle: float, edge: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -145,7 +149,7 @@ def fit_walls(
     level = float(np.median(data))
 
     def model(p: np.ndarray) -> np.ndarray:
-        a0, sl, rho, sigma, ratio, half, edge = p
+        a0, sl, rho, sigma, ratio, half, edge, disc = p
         x_tab, cum = transmission_profile(base, ratio, half, edge)
         a = a0 + sl * (ub - uc)  # (B,)
         # The pixel (box) average at fine positions, exactly from the antiderivatives:
@@ -157,8 +161,7 @@ def fit_walls(
             axis=1,
         )  # (B, 3, F)
         flat = basis.reshape(-1, basis.shape[-1]).astype(np.float32)
-        s = max(sigma, 0.05) * FINE
-        k = cv2.getGaussianKernel(2 * int(math.ceil(4 * s)) + 1, s).astype(np.float32)
+        k = _psf(sigma, disc)
         blurred = cv2.sepFilter2D(
             flat, -1, k, np.ones((1, 1), np.float32), borderType=cv2.BORDER_REPLICATE
         )
@@ -177,9 +180,9 @@ def fit_walls(
         return data - fit, fit
 
     rho0 = _dip_radius(data, a_rows - r0) or inner_radius_px
-    lo = np.array([-np.inf, -0.2, 4.0, 0.1, 1.02, 5.0, 3.0])
-    hi = np.array([np.inf, 0.2, height, 6.0, 2.5, 85.0, 60.0])
-    steps = np.array([0.01, 1e-5, 0.01, 0.01, 1e-3, 0.1, 0.1])
+    lo = np.array([-np.inf, -0.2, 4.0, 0.1, 1.02, 5.0, 3.0, 0.0])
+    hi = np.array([np.inf, 0.2, height, 6.0, 2.5, 85.0, 60.0, 8.0])
+    steps = np.array([0.01, 1e-5, 0.01, 0.01, 1e-3, 0.1, 0.1, 0.02])
 
     def lm(p: np.ndarray, w: np.ndarray, iters: int) -> tuple[np.ndarray, np.ndarray]:
         nonlocal weights
@@ -216,8 +219,8 @@ def fit_walls(
 
     # A few starts over the diffuser's angle (the one parameter with several minima).
     best: tuple[float, np.ndarray, np.ndarray] | None = None
-    for half in (30.0, 45.0, 60.0):
-        start = np.array([axis_row_px, slope, rho0, blur_px, ratio0, half, 20.0])
+    for half, disc in ((30.0, 0.0), (45.0, 0.0), (60.0, 0.0), (45.0, 2.0)):
+        start = np.array([axis_row_px, slope, rho0, blur_px, ratio0, half, 20.0, disc])
         p, res = lm(start, np.ones_like(data), 6)
         if best is None or cost(res) < best[0]:
             best = (cost(res), p, res)
@@ -226,7 +229,7 @@ def fit_walls(
     for _ in range(3):  # reweight: Tukey's biweight at 4.7 robust sigmas, refit
         scale = 1.4826 * np.median(np.abs(res)) + 1e-6
         z = res / (4.7 * scale)
-        p, res = lm(p, np.where(np.abs(z) < 1, (1 - z * z) ** 2, 0.0), iterations)
+        p, res = lm(p, np.where(np.abs(z) < 1, (1 - z * z) ** 2, 0.0), iterations // 3)
     rel = float(np.sqrt(np.sum(weights * res**2) / max(weights.sum(), 1)) / level)
     return WallFit(
         axis_row_px=float(p[0]),
@@ -236,8 +239,22 @@ def fit_walls(
         outer_ratio=float(p[4]),
         diffuser_half_angle_deg=float(p[5]),
         diffuser_edge_deg=float(p[6]),
+        defocus_px=float(p[7]),
         relative_residual=rel,
     )
+
+
+def _psf(sigma: float, disc: float) -> np.ndarray:
+    """The line spread on the fine grid: a Gaussian (sigma px) convolved with the
+    projection of a defocus disc of radius `disc` px (a semicircle), float32 column."""
+    s = max(sigma, 0.05) * FINE
+    k = cv2.getGaussianKernel(2 * int(math.ceil(4 * s)) + 1, s)[:, 0]
+    r = disc * FINE
+    if r >= 1.0:
+        x = np.arange(-int(math.ceil(r)), int(math.ceil(r)) + 1, dtype=float)
+        semi = np.sqrt(np.maximum(r * r - x * x, 0.0))
+        k = np.convolve(k, semi / semi.sum())
+    return (k / k.sum()).astype(np.float32)[:, None]
 
 
 def _dip_radius(data: np.ndarray, axis: np.ndarray) -> float | None:
