@@ -35,6 +35,7 @@ injection in real time (fps = the injection speed in mm/s).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Callable, Sequence
@@ -66,6 +67,7 @@ from analysis.replay import (
     whole_run_axis,
 )
 from sim import theory
+from sim.events import Status, time_at_length
 from sim.model import Case
 from sim.recording import RecordingReader
 
@@ -169,15 +171,8 @@ def run_simulation(case: Case, length_m: float, *, progress: bool = False) -> Si
 
 
 def _time_of_length(length_m: np.ndarray, t_s: np.ndarray) -> Callable[[Any], np.ndarray]:
-    """Injected length -> the first time it was reached (the length never shrinks
-    while injecting; a withdrawal is cut off by the running maximum)."""
-    grow = np.maximum.accumulate(length_m)
-    keep = np.concatenate([[True], np.diff(grow) > 0])
-
-    def f(lengths: Any) -> np.ndarray:
-        return np.interp(np.asarray(lengths, dtype=np.float64), grow[keep], t_s[keep])
-
-    return f
+    """Injected length -> the first time it was reached (`sim.events.time_at_length`)."""
+    return functools.partial(time_at_length, t=t_s, lengths_m=length_m)
 
 
 def _tracked_strips(rows_px: np.ndarray, every: int = TRACK_EVERY_COLUMN) -> list[list[np.ndarray]]:
@@ -483,7 +478,7 @@ def build_review(
     series = _simulation_for(a, sim, simulate, progress)
     p_top = plot_top_n(a, series)
     layout = Layout(p_top, _reach_m(a, series), a.case.pipe.inner_diameter_m,
-                    a.case.injection.speed_m_s, camera=a.video.status != pl.VIDEO_NO_FRAMES,
+                    a.case.injection.speed_m_s, camera=a.video.status != Status.NO_FRAMES,
                     side_view_track=_has_side_view_track(a))  # fmt: skip
     blueprint = review_blueprint(layout)
     log = Rerun(out, "lockup-review", blueprint)

@@ -90,11 +90,6 @@ def test_the_importers_use_the_one_definition():
         assert "np.interp" not in (ROOT / module).read_text(), module
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sim/engine/run.py is being rewritten on another branch (issue 13, kernel "
-    "arguments); at the merge it imports HELICAL_HOLD_CHECKS from sim.events",
-)
 def test_the_engine_takes_the_hold_from_sim_events():
     assert "TOP_PERSIST_CHECKS" not in _definitions()
 

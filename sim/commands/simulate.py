@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sim.commands import Interrupts, add_case_arguments, case_from_args, print_json
+from sim.events import P_H_HALF_WINDOW_M
 
 if TYPE_CHECKING:
     from sim.engine import SimResult
@@ -150,7 +151,7 @@ def run_engine(case: Case, args: argparse.Namespace, interrupts: Interrupts) -> 
             case,
             progress=not (args.no_progress or args.json),
             stop=lambda _t, _l: interrupts.requested,
-            stop_after_helical_m=0.02 if args.until_helical else None,
+            stop_after_helical_m=P_H_HALF_WINDOW_M if args.until_helical else None,
         )
     finally:
         interrupts.soft = False

@@ -54,6 +54,7 @@ from sim.engine.state import (
 )
 from sim.engine.symptoms import StepMonitor
 from sim.errors import ConfigError, SimulationError
+from sim.events import HELICAL_HOLD_CHECKS as TOP_PERSIST_CHECKS  # held over 3 checks
 from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
 Progress = bool | Callable[[float], None]
@@ -64,10 +65,6 @@ START_ELEMENTS = 2
 
 SPARE_ELEMENTS = 3
 """Elements allocated beyond the target length."""
-
-TOP_PERSIST_CHECKS = 3
-"""Helical initiation counts once a free node stays at the top over this many
-event checks (3 frames at 59.94 Hz), as the video onset asks 3 frames."""
 
 TIP_STOP_GRACE_M = 0.05
 """With stop_at_lockup, a run whose tip stopped goes on this far looking for
