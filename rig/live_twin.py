@@ -24,7 +24,10 @@ twin sends a "twin_lag" notice with the lag (the protocol records it as an event
 and shows it) and again when the lag doubles, and a note when it has caught up. A
 failed engine (blow-up) is a fatal notice: the protocol stops the test with it.
 
-The engine lives behind `EngineAdapter`, the one class that touches sim.engine.
+The engine lives behind an adapter, the one place that touches sim.engine:
+`EngineAdapter` for the engine without rod-rod contact (kernel parameter vector,
+speed set by re-basing P_L_START), `InjectionAdapter` for the stepping API with
+rod-rod contact (`sim.engine.Injection`); `make_engine` picks the one installed.
 """
 
 from __future__ import annotations
@@ -226,6 +229,13 @@ class EngineAdapter:
     def tip_x_m(self) -> float:
         return float(self.stepper.state.x[0, -1])
 
+    passes_through_itself = True
+    """Today's engine has no rod-rod contact."""
+
+    def first_self_contact_m(self) -> float | None:
+        """The injected length of the first self-contact once there is one."""
+        return self.length_m if self.self_contact() else None
+
     def self_contact(self) -> bool:
         """Whether two distant segments of the rod touch (today's engine has no rod-rod
         contact: beyond this the rod passes through itself)."""
@@ -239,6 +249,123 @@ class EngineAdapter:
             st.state.x, i0, self.case.rod.diameter_m, self.case.dr_m, self.el
         )
         return touching
+
+
+class InjectionAdapter:
+    """The same interface on the stepping API of the engine with rod-rod contact
+    (`sim.engine.Injection`: named kernel arguments, `Stepper.set_speed` re-bases the
+    injected length at each speed change, self-contact through lock-up). The twin uses
+    the Injection's set-up (parameters, time step, self-contact lists) and steps its
+    `Stepper` itself, chunk by chunk: `Injection.advance` would also keep snapshots at
+    59.94 Hz for the whole test, which the twin does not need."""
+
+    passes_through_itself = False
+
+    def __init__(self, case: Case, *, seed: int | None = None) -> None:
+        import sim.engine as E
+        from sim.engine import kernels as K
+        from sim.engine.run import START_ELEMENTS
+
+        self._K = K
+        if seed is not None and seed != case.numerics.seed:
+            case = case.with_overrides({"numerics.seed": seed})
+        self.case = case
+        self.seed = case.numerics.seed
+        self.injection = getattr(E, "Injection")(case, max_time_s=60.0)  # noqa: B009
+        self.stepper = st = self.injection.stepper
+        st.set_speed(0.0)
+        self.el = case.numerics.element_length_m
+        self.dt = float(st.dt)
+        self.n = int(self.injection.n)
+        self.start_elements = START_ELEMENTS
+        self.l_start_m = float(self.injection.l_start)
+        self.force_rate_hz = case.numerics.force_rate_hz
+        self.z_inj = float(self.injection.z_inj)
+        self._bins_read = 0
+        self._self_contact_m: float | None = None
+
+    @property
+    def t_s(self) -> float:
+        return float(self.stepper.t_s)
+
+    @property
+    def length_m(self) -> float:
+        return float(self.stepper.length)
+
+    def chunk_end_s(self, period_s: float) -> float:
+        steps = max(1, int(round(period_s / self.dt)))
+        return (self.stepper.it + steps) * self.dt
+
+    def advance(self, t_s: float, length_m: float) -> None:
+        K, st = self._K, self.stepper
+        it0, it1 = st.it, int(round(t_s / self.dt))
+        if it1 <= it0:
+            return
+        length_m = max(float(length_m), self.l_start_m)
+        st.set_speed((length_m - st.length) / ((it1 - it0) * self.dt))
+        while True:
+            status = int(
+                _advance_nogil()(
+                    st.state, st.props, st.params, st.counters, st.scratch, st.self_contact,
+                    st.out, it1,
+                )
+            )  # fmt: skip
+            if status != K.OUTPUT_FULL:
+                break
+            self._grow_output()
+        if status in (K.NON_FINITE, K.STRAIN):
+            from sim.engine.run import _blow_up
+
+            raise _blow_up(self.case, st, status, st.length)
+        if status == K.SELF_LIST_FULL:
+            raise SimulationError(
+                f"self-contact list full at injected length {st.length:.3f} m: use longer "
+                "elements (numerics.element_length_m)"
+            )
+
+    def _grow_output(self) -> None:
+        out = self.stepper.out
+        grown = [np.concatenate([a, np.zeros(len(a))]) for a in out]
+        self.stepper.out = type(out)(*grown)
+
+    def new_force_bins(self) -> np.ndarray:
+        k1 = int(self.stepper.n_samples)
+        bins = self.stepper.out.force[self._bins_read : k1].copy()
+        self._bins_read = k1
+        return bins
+
+    @property
+    def bins_read(self) -> int:
+        return self._bins_read
+
+    def centreline(self) -> np.ndarray:
+        st = self.stepper
+        x = st.state.x.copy()
+        i0 = int(st.i0) if st.it > 0 else self.n - self.start_elements
+        idx = np.arange(i0)
+        x[0, :i0] = st.length - (self.n - idx) * self.el
+        x[1, :i0] = 0.0
+        x[2, :i0] = self.z_inj
+        return x
+
+    def tip_x_m(self) -> float:
+        return float(self.stepper.state.x[0, -1])
+
+    def first_self_contact_m(self) -> float | None:
+        cnt = self.stepper.counters
+        if self._self_contact_m is None and int(cnt.self_it[0]) >= 0:
+            self._self_contact_m = float(cnt.self_length[0])
+        return self._self_contact_m
+
+
+def make_engine(case: Case, *, seed: int | None = None) -> Any:
+    """The engine adapter for the engine installed: `InjectionAdapter` where
+    `sim.engine` has the stepping `Injection` (rod-rod contact), else `EngineAdapter`."""
+    import sim.engine as E
+
+    if hasattr(E, "Injection"):
+        return InjectionAdapter(case, seed=seed)
+    return EngineAdapter(case, seed=seed)
 
 
 # -- where the injected length comes from ----------------------------------------------
@@ -337,7 +464,7 @@ class TwinCore:
         self.t0_ns = int(t0_ns)
         self.t_ns = self.t0_ns  # engine time, rig ns
         self.rods = 0  # fresh rods started (injections from rest)
-        self.engine = EngineAdapter(case)
+        self.engine: Any = make_engine(case)
         self._base_ns = self.t0_ns  # rig time of the current rod's engine t = 0
         self.bin_end_ns = array.array("q")
         self.bin_p = array.array("d")
@@ -352,7 +479,7 @@ class TwinCore:
         with self.lock:
             self._collect()
         self.rods += 1
-        self.engine = EngineAdapter(self.case, seed=self.case.numerics.seed + self.rods - 1)
+        self.engine = make_engine(self.case, seed=self.case.numerics.seed + self.rods - 1)
         self._base_ns = at_ns
 
     def next_t_ns(self) -> int:
@@ -585,7 +712,7 @@ class LiveTwin:
     def start(self, motion: Motion) -> None:
         """Load the compiled engine and renderer (seconds when cold), then run the engine
         thread from the clock's current time."""
-        warm = EngineAdapter(self.case)
+        warm = make_engine(self.case)
         warm.advance(warm.chunk_end_s(GRID_NS * 1e-9), warm.l_start_m)
         if self.renderer is not None:
             self.renderer.render(warm.centreline())
@@ -660,23 +787,22 @@ class LiveTwin:
                 self._cond.notify_all()
 
     def _check_self_contact(self, core: TwinCore) -> None:
-        """Today's engine has no rod-rod contact: say once per rod when it passes itself."""
+        """Say once per rod when it first touches itself (the paper's simulated lock-up),
+        and, with today's engine, that it passes through itself from there on."""
         if self._contact_rod == core.rods:
             return
-        touching = core.engine.self_contact()  # (the stepping thread: no lock needed)
-        length = core.engine.length_m
-        if touching:
+        eng = core.engine  # (the stepping thread: no lock needed)
+        length = eng.first_self_contact_m()
+        if length is not None:
             self._contact_rod = core.rods
-            self._notify(
-                Notice(
-                    self.clock.now_ns(),
-                    "note",
-                    f"live twin: the rod touches itself at l = {length:.3f} m (the paper's "
-                    "simulated lock-up); the engine has no rod-rod contact, so past this point "
-                    "the simulated rod passes through itself",
-                    length,
+            text = f"live twin: the rod touches itself at l = {length:.3f} m (the paper's "
+            text += "simulated lock-up)"
+            if eng.passes_through_itself:
+                text += (
+                    "; the engine has no rod-rod contact, so past this point the simulated "
+                    "rod passes through itself"
                 )
-            )
+            self._notify(Notice(self.clock.now_ns(), "note", text, length))
 
     def _check_lag(self, now: int, core: TwinCore) -> None:
         """Report the lag while devices are reading (the engine's distance behind the
