@@ -225,3 +225,27 @@ def test_d12_through_lockup_and_out_again():
     out = r.speed_m_s < 0
     assert r.injected_length_m[out].min() <= 0.5 + 1e-3
     assert np.median(r.force_n[out]) < 0  # pulled
+
+
+def test_pinned_injector_is_a_pivoting_guide():
+    # The driven node sits on the straddling element's line through the mouth,
+    # the guide tilts once the rod buckles, and the pinned P(l) is mu w l before.
+    case = DEFAULT.with_overrides(
+        {"numerics.injector": "pinned", "injection.target_length_m": 0.75}
+    )
+    run = Injection(case)
+    mouth = np.array([0.0, 0.0, run.z_inj])
+    tilts = []
+    while run.advance(0.05, 0.1) and run.length < 0.7:
+        j = run.stepper.i0
+        d3 = run.state.q[2, :, j]
+        arm = run.state.x[:, j] - mouth
+        # placed a step ago, on the line of d3 as it was then (it turned since)
+        assert np.linalg.norm(np.cross(arm, d3)) <= 2e-3 * np.linalg.norm(arm) + 1e-15
+        assert arm @ d3 <= 1e-12  # inside the injector
+        tilts.append(math.degrees(math.acos(min(1.0, d3[0]))))
+    assert max(tilts) > 1.0  # it turns with the sinusoid
+    r = run.result()
+    mu_w = DEFAULT.friction.mu * DEFAULT.rod.weight_per_length
+    sel = np.abs(r.injected_length_m - 0.3) < 0.005
+    assert r.force_n[sel].mean() == pytest.approx(mu_w * 0.3, rel=0.03)

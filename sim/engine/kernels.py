@@ -47,8 +47,11 @@ Boundary modes (``Params.mode``):
   kinematically on the injector line at the strain of the first free element
   (releasing nodes at unstrained spacing kicks the rod every l0 / v). With
   ``Params.clamp`` the element straddling the injector keeps the straight
-  orientation with zero angular velocity (Eq. 14, clamped); with 0 it tilts
-  freely (no bending moment crosses the injector) but does not spin (pinned).
+  orientation with zero angular velocity (Eq. 14, clamped); without, it is a
+  guide pivoting about the mouth (0, 0, z_inj): the element tilts freely (no
+  bending moment crosses the injector) but does not spin, the driven node sits
+  on its line and its transverse force turns it, and elements enter along it
+  (pinned).
   Elements and nodes upstream of ``j`` are not computed: the cost is
   proportional to the injected length.
 * ``MODE_FIXED``: nodes ``0..nfix_nodes-1`` move at the constant velocity
@@ -197,6 +200,7 @@ class Counters(NamedTuple):
     self_pair: np.ndarray  # int64 (2,): the first pair in contact
     max_self_pen: np.ndarray  # float64: largest rod-rod penetration / d so far
     kv_first: np.ndarray  # int64: first free element of the damping's factorisation
+    inj_j: np.ndarray  # int64: the pinned injector's straddling element at the last step
     kv_h_tau: np.ndarray  # float64: dt tau it was made for
     rng: np.ndarray  # uint64: splitmix64 stream of the imperfection
 
@@ -435,13 +439,14 @@ def advance(
                 dx1 = x[1, j + 2] - x[1, j + 1]
                 dx2 = x[2, j + 2] - x[2, j + 1]
                 eps = math.sqrt(dx0 * dx0 + dx1 * dx1 + dx2 * dx2) / rod.l0[j + 1] - 1.0
-            x[0, j] = (length - (n - j) * el_len) * (1.0 + eps)
-            x[1, j] = 0.0
-            x[2, j] = par.z_inj
-            v[0, j] = par.v_inj * (1.0 + eps)
-            v[1, j] = 0.0
-            v[2, j] = 0.0
+            s_j = (length - (n - j) * el_len) * (1.0 + eps)  # <= 0: inside the injector
             if clamp:  # Eq. 14: straight, no angular velocity
+                x[0, j] = s_j
+                x[1, j] = 0.0
+                x[2, j] = par.z_inj
+                v[0, j] = par.v_inj * (1.0 + eps)
+                v[1, j] = 0.0
+                v[2, j] = 0.0
                 for a in range(3):
                     for b in range(3):
                         q[a, b, j] = 0.0
@@ -449,7 +454,27 @@ def advance(
                 q[0, 1, j] = 1.0  # d1 = e_y
                 q[1, 2, j] = 1.0  # d2 = e_z
                 q[2, 0, j] = 1.0  # d3 = e_x, along the pipe
-            else:  # pinned: the straddling element tilts freely but does not spin
+            else:
+                # pinned: a guide pivoting freely about the mouth (0, 0, z_inj) holds
+                # the rod straight along the straddling element, which tilts freely
+                # but does not spin; node j sits on that line. An element taken in
+                # (j fell) enters along the guide: no kink at the new Voronoi point.
+                j_prev = min(cnt.inj_j[0], n - 1)
+                for e in range(j, j_prev):
+                    for a in range(3):
+                        for b in range(3):
+                            q[a, b, e] = q[a, b, j_prev]
+                    om[0, e] = om[0, j_prev]
+                    om[1, e] = om[1, j_prev]
+                cnt.inj_j[0] = j
+                g0, g1, g2 = q[2, 0, j], q[2, 1, j], q[2, 2, j]
+                x[0, j] = s_j * g0
+                x[1, j] = s_j * g1
+                x[2, j] = par.z_inj + s_j * g2
+                u = par.v_inj * (1.0 + eps)
+                v[0, j] = u * g0
+                v[1, j] = u * g1
+                v[2, j] = u * g2
                 om[2, j] = 0.0
         else:
             i0 = 0
@@ -473,6 +498,18 @@ def advance(
             cnt.i0[0] = i0
             cnt.bad_strain[0] = big
             return NON_FINITE if not math.isfinite(big) else STRAIN
+
+        if mode == MODE_INJECT and not clamp:
+            # the guide turns with element j: node j's transverse force acts on it
+            # about the pivot (the lever x_j - pivot), its axial part is P
+            r0, r1, r2 = x[0, i0], x[1, i0], x[2, i0] - par.z_inj
+            f0, f1, f2 = force[0, i0], force[1, i0], force[2, i0]
+            t0 = r1 * f2 - r2 * f1
+            t1 = r2 * f0 - r0 * f2
+            t2 = r0 * f1 - r1 * f0
+            for a in range(2):  # to the material frame; no spin (om[2] held)
+                scr.torque[a, i0] += q[a, 0, i0] * t0 + q[a, 1, i0] * t1 + q[a, 2, i0] * t2
+            p_now = -(f0 * q[2, 0, i0] + f1 * q[2, 1, i0] + f2 * q[2, 2, i0])
 
         # --- external forces on free nodes, trial velocities ---------------
         # imperfection (section 4.2): a lateral force on one random free node per

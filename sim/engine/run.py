@@ -494,10 +494,9 @@ class Injection:
             "software_version": __version__,
             "injector": num.injector,
             "injector_note": (
-                "pinned: the kink at the injector makes results resolution-dependent "
-                "(README, Simulating an injection)"
+                "pinned: a guide pivoting freely about the mouth, the rod straight in it"
                 if num.injector == "pinned"
-                else "clamped (Eq. 14)"
+                else "clamped (Eq. 14): straight along the pipe, no angular velocity"
             ),
             "injector_line": "pipe bottom, z = -(dr + resting sink), parallel to the axis",
             "injector_height_m": self.z_inj,

@@ -168,6 +168,7 @@ class Stepper:
             self_pair=np.full(2, -1, dtype=i8),
             max_self_pen=_one(f8),
             kv_first=_one(i8, -1),
+            inj_j=_one(i8, 1 << 62),
             kv_h_tau=_one(f8, -1.0),
             rng=_one(np.uint64, rng0),
         )
