@@ -419,9 +419,12 @@ class Numerics(Section):
         },
     )
     self_contact_stiffness: float = num(
-        10.0, "rod-on-rod penalty stiffness per length over the wall's k (Eq. 20)", lo=0, hi=100,
+        10.0,
+        "rod-on-rod penalty stiffness per length over the wall's k (Eq. 20)",
+        lo=0,
+        hi=100,
         lo_open=True,
-    )  # fmt: skip
+    )
     lockup_overrun_m: float = num(
         0.2, "with self-contact and stop_at_lockup: inject this far past lock-up (tip stop)", lo=0
     )
