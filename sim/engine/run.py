@@ -1,11 +1,15 @@
-"""`simulate(case)`: the injection of a rod into the pipe, orchestrated in Python.
+"""`Injection` and `simulate(case)`: the injection of a rod into the pipe,
+orchestrated in Python.
 
 The kernel runs all the steps between two snapshots (59.94 Hz by default, and
 at most a frame period) in one numba call; between calls Python stores the
 snapshot, confirms helical initiation (the kernel's first step with a free node
-above `numerics.top_height_fraction` dr, held over 3 checks), looks for lock-up
-by self-contact, reports progress, asks the stop callback and turns a blow-up
-into a `SimulationError` that says when, where and what to change.
+above `numerics.top_height_fraction` dr, held over 3 checks), takes the first
+self-contact from the kernel (or, without rod-rod contact, looks for it), looks
+for the tip stop, reports progress, asks the stop callback and turns a blow-up
+into a `SimulationError` that says when, where and what to change. `Injection`
+holds one run and steps it at the speed its caller sets (hold: 0, withdrawal:
+< 0); `simulate` injects, then holds and withdraws as the case says.
 
 Set-up (paper sections 4.1-4.2):
 
@@ -15,7 +19,10 @@ Set-up (paper sections 4.1-4.2):
   rests under its own weight (the paper's frame has its origin at the bottom
   tangent), parallel to the axis, at x = 0;
 * the injector condition is `numerics.injector`: "clamped" (Eq. 14, default)
-  or "pinned"; it is first order for l_h and is stated in the metadata;
+  or "pinned" (a guide pivoting about the mouth); it is first order for l_h
+  and is stated in the metadata;
+* Kelvin-Voigt damping is implicit in the kernel: the step is that of the
+  undamped rod (`explicit_part`);
 * the imperfection (section 4.2): every step one randomly chosen free node
   gets a lateral (y) force uniform in +-`numerics.imperfection` w l0
   sqrt(free nodes) (on average, the impulse variance of that force on every
