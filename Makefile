@@ -33,7 +33,7 @@ test: sysdeps lint
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
 
 # The README's pictures of the review, looked at in rerun's own viewer under Xvfb (about
-# 5 min on two cores): a 3-run test on the virtual rig and simulations of the same case
+# 6 min on two cores): a 3-run test on the virtual rig and simulations of the same case
 # with seeds 0-2, then every kind of .rrd (the review as it opens and at helical
 # initiation, the replay at the first lock-up, the comparison of the runs and seeds).
 SHOTS = build/screenshots
