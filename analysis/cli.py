@@ -113,11 +113,13 @@ def run_replay(args: argparse.Namespace) -> int:
 
 def run_compare(args: argparse.Namespace) -> int:
     from analysis.compare import write_comparison
-    from analysis.replay import how_to_open
+    from analysis.replay import has_display, how_to_open
 
     comparison = write_comparison(args.recordings, args.output, spawn=args.open)
     print(comparison.table())
     print(how_to_open(comparison.path))
+    if args.open and not has_display():
+        print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")
     return 0
 
 
