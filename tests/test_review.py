@@ -146,6 +146,21 @@ def test_review_of_a_simulator_run_finds_its_l_h_within_a_frame(tmp_path):
         xs = [p[0] for row in column_rows(review.path, entity, "Points3D:positions")
               if row for p in row]  # fmt: skip
         assert xs and min(xs) > 0, entity
+    # The simulated rod through the shared camera model lands on the rod the tracker
+    # found in the frames (the frames are rendered from the same simulation).
+    vid = a.video
+    assert vid.camera is not None and vid.tracked_rows_px.size
+    j = len(vid.tracked_t_ns) - 1
+    t_j = (vid.tracked_t_ns[j] - a.run.inject_ns) * 1e-9
+    k = int(np.argmin(np.abs(result.snapshot_t_s - t_j)))
+    (uv,) = rv._through_camera(vid.camera, [result.centreline_m[k]])[0]
+    u = np.rint(uv[:, 0]).astype(int)
+    inside = (u >= 0) & (u < vid.tracked_rows_px.shape[1])
+    tracked = vid.tracked_rows_px[j][u[inside]]
+    seen = np.isfinite(tracked)
+    assert seen.sum() > 20
+    err = np.abs(uv[inside, 1][seen] - tracked[seen])
+    assert np.median(err) < 1.0  # px
 
 
 def test_review_with_a_sim_result_and_no_frames(recordings, tmp_path):
