@@ -38,7 +38,7 @@ firmware:
 	$(MAKE) -C rig/firmware/loadcell
 
 # The README's pictures of the review, looked at in rerun's own viewer under Xvfb (about
-# 5 min on two cores): a 3-run test on the virtual rig and simulations of the same case
+# 6 min on two cores): a 3-run test on the virtual rig and simulations of the same case
 # with seeds 0-2, then every kind of .rrd (the review as it opens and at helical
 # initiation, the replay at the first lock-up, the comparison of the runs and seeds).
 .PHONY: screenshots
