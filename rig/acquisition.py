@@ -6,6 +6,17 @@ reports at `injector.status_rate_hz`, recorded with the commanded speed), the
 camera (JPEG frames with their own stamps). A failure in any of them (lost
 link, alarm, exception) sends a feed hold at once and is kept in `fault`; the
 protocol raises it at its next check.
+
+Unmonitored motion: while the injector moves, each status report checks how
+far it has gone since the newest force sample was taken; beyond
+`loadcell.stall_distance_m` (less one status period of travel, so the check
+itself cannot overshoot) the stream counts as stalled and the injection is
+held: at 0.2 m/s, 5 mm is 25 ms of silence, where the time-based stall
+(`loadcell.stall_timeout_s`) would allow 0.5 s.
+
+Faults go into the recording as timestamped "fault" events when they happen
+(garbage bytes, CRC errors, dropped or duplicated samples, gaps in the force
+stream, dropped frames, lost links, alarms), not only as counters at the end.
 """
 
 from __future__ import annotations
@@ -27,6 +38,16 @@ from rig.safety import ForceLimit
 
 MAX_POLL_RATE_REAL_HZ = 200.0
 """Status polls per real second at most (a fast clock must not flood the serial line)."""
+UNMONITORED_CHECK_S = 0.002
+"""Real seconds between checks of the motion since the newest force sample."""
+HOST_LATENCY_S = 0.005
+"""Lateness of a check allowed for (real s): the hold goes out this much travel early."""
+CATCH_UP_S = 0.02
+"""After the host itself stalled (real s), its reader gets this long to read what the DAQ
+sent meanwhile before the motion counts as unmonitored."""
+STREAM_GAP_NS = 50_000_000
+"""A gap this long (in rig and in real ns) between two force batches' arrivals is recorded
+as a fault (50 rig-ms at 1 kHz; the 1 ms samples normally arrive in batches of a few)."""
 
 
 class Acquisition:
@@ -39,6 +60,7 @@ class Acquisition:
         status_rate_hz: float,
         jpeg_quality: int = 90,
         camera_fps: float = 60000 / 1001,
+        stall_distance_m: float = 0.005,
     ) -> None:
         self.devices = devices
         self.clock = devices.clock
@@ -56,13 +78,30 @@ class Acquisition:
         self.frames = 0
         self.force_recent: collections.deque[tuple[int, float]] = collections.deque(maxlen=64)
         self._tare: list[np.ndarray] | None = None
+        self.stall_distance_m = stall_distance_m
+        self.run_index = 0  # the protocol's run, for the fault events
+        self.fault_events = 0
+        self._fault_counts: dict[str, int] = {}
+        self._positions: collections.deque[tuple[int, float]] = collections.deque(maxlen=256)
+        self.check_gaps_s: collections.deque[float] = collections.deque(maxlen=1000)
+        self.stall_trip: tuple[float, float] | None = None  # (unmonitored m, check gap s)
+        self._watch = threading.Thread(target=self._watch_loop, name="unmonitored", daemon=True)
+        self._last_sample_ns: int | None = None
+        self._deferred = 0
+        self._host_late_real = -1e9
+        self._last_arrival_ns: int | None = None
+        self._last_arrival_real: float | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._poller = threading.Thread(target=self._poll_loop, name="grbl-poller", daemon=True)
         self.camera: CameraThread | None = None
         if devices.camera is not None:
             self.camera = CameraThread(
-                devices.camera, camera_fps, self._on_frame, jpeg_quality=jpeg_quality
+                devices.camera,
+                camera_fps,
+                self._on_frame,
+                jpeg_quality=jpeg_quality,
+                on_drop=self._on_drop,
             )
         drv = self.injector.driver
         drv.on_alarm = self._on_alarm
@@ -72,6 +111,7 @@ class Acquisition:
     def start(self) -> None:
         self.loadcell.start(self._on_batch, self._on_fault)
         self._poller.start()
+        self._watch.start()
         if self.camera is not None:
             self.camera.start()
 
@@ -82,6 +122,7 @@ class Acquisition:
         if self.camera is not None:
             self.camera.stop()
         self._poller.join(2.0)
+        self._watch.join(2.0)
         self.loadcell.stop()
 
     # -- safety --------------------------------------------------------------------------
@@ -90,9 +131,35 @@ class Acquisition:
             self.injector.hold()
 
     def _on_fault(self, exc: RigError) -> None:
-        if self.fault is None:
+        first = self.fault is None
+        if first:
             self.fault = exc
         self._hold()
+        if first:
+            self.record_fault(str(exc))
+
+    def record_fault(self, text: str, value: float = float("nan"), t_ns: int | None = None) -> None:
+        """A "fault" event now (or at `t_ns`), in the current run."""
+        self.fault_events += 1
+        with contextlib.suppress(Exception):  # a closed recording must not hide the fault
+            self.writer.event(
+                self.clock.now_ns() if t_ns is None else t_ns, "fault", text, value, self.run_index
+            )
+
+    def _count_faults(self, arrival_ns: int) -> None:
+        """Record what the DAQ's decoder and sequence tracker counted since the last batch."""
+        lc = self.loadcell
+        counts = {
+            "garbage bytes": lc.decoder.stats.garbage_bytes,
+            "CRC errors": lc.decoder.stats.crc_errors,
+            "dropped samples": lc.sequence.stats.dropped,
+            "duplicated samples": lc.sequence.stats.duplicates,
+        }
+        for what, n in counts.items():
+            new = n - self._fault_counts.get(what, 0)
+            if new > 0:
+                self.record_fault(f"load cell: {new} {what}", new, arrival_ns)
+        self._fault_counts = counts
 
     def _on_alarm(self, alarm: GrblAlarm) -> None:
         self._on_fault(alarm)
@@ -101,6 +168,17 @@ class Acquisition:
     def _on_batch(self, batch: ForceBatch) -> None:
         raw = batch.force_n + self.loadcell.tare_n
         self.limit.check(batch.t_ns, batch.seq, raw, batch.arrival_ns)
+        real = time.monotonic()
+        gap_ns = batch.arrival_ns - (self._last_arrival_ns or batch.arrival_ns)
+        gap_real_s = real - (self._last_arrival_real or real)
+        self._last_arrival_ns, self._last_arrival_real = batch.arrival_ns, real
+        self._last_sample_ns = int(batch.t_ns[-1])
+        if gap_ns > STREAM_GAP_NS and gap_real_s > STREAM_GAP_NS * 1e-9:
+            self.record_fault(
+                f"load cell: no sample arrived for {gap_ns * 1e-6:.1f} ms", gap_ns * 1e-6,
+                batch.arrival_ns,
+            )  # fmt: skip
+        self._count_faults(batch.arrival_ns)
         with self._lock:
             if self._tare is not None:
                 self._tare.append(raw.copy())
@@ -147,6 +225,7 @@ class Acquisition:
             self.status = st
             self.status_count += 1
             self.round_trips_ns.append(st.round_trip_ns)
+            self._positions.append((st.t_ns, self.injector.injected_length_m(st)))
             slave, master = self.injector.positions_m(st)
             speed = self.commanded_speed_m_s if st.state.startswith(("Run", "Jog")) else 0.0
             self.writer.injector(
@@ -158,6 +237,77 @@ class Acquisition:
                 self._stop.wait(delay)
             else:
                 next_t = time.monotonic()
+
+    def _watch_loop(self) -> None:
+        """The unmonitored-motion check every `UNMONITORED_CHECK_S`, apart from the poller (a
+        status query that waits must not stop the check)."""
+        last = time.monotonic()
+        while not self._stop.wait(UNMONITORED_CHECK_S):
+            now = time.monotonic()
+            self.check_gaps_s.append(now - last)
+            if now - last > 3 * UNMONITORED_CHECK_S:
+                self._host_late_real = now  # the whole host stalled, this thread too
+            last = now
+            st = self.status
+            if st is not None:
+                self._check_unmonitored(st)
+
+    def _check_unmonitored(self, st: GrblStatus) -> None:
+        """Hold when the injector has moved `stall_distance_m` past the newest force sample.
+
+        Runs every `UNMONITORED_CHECK_S` in its own thread: the position now is the
+        last report's moved on at the commanded speed (an upper bound while the motors
+        follow the command), less the check's period and `HOST_LATENCY_S` of travel so
+        that the hold goes out before the limit.
+        """
+        sample_ns = self._last_sample_ns
+        if sample_ns is None or self.fault is not None or not st.state.startswith(("Run", "Jog")):
+            return
+        v = abs(self.commanded_speed_m_s)
+        now = self.clock.now_ns()
+        positions = self._positions
+        if not positions:
+            return
+        t_last, x_last = positions[-1]
+        if sample_ns >= t_last:  # the sample is newer than the last report: at v since then
+            moved = v * max(now - sample_ns, 0) * 1e-9
+        else:  # the report before the sample, and what the rod did since (newest first)
+            at_sample = positions[0][1]
+            for t, x in reversed(positions):
+                if t <= sample_ns:
+                    at_sample = x
+                    break
+            moved = abs(x_last - at_sample) + v * max(now - t_last, 0) * 1e-9
+        speedup = self.clock.speedup
+        # At a clock speed-up (emulated devices only) a host's scheduling hiccup covers that
+        # many more millimetres: the budget grows by 10x the speed-up (a watchdog, not a limit).
+        budget = self.stall_distance_m * (10 * speedup if speedup > 1 else 1.0)
+        margin = v * (UNMONITORED_CHECK_S + HOST_LATENCY_S) * speedup
+        limit = max(budget - margin, 0.5 * budget)
+        # Samples waiting unread, or this check itself woke late: the host stalled, not the
+        # stream; its reader gets a few more checks (at most CATCH_UP_S) to catch up.
+        host_stalled = time.monotonic() - self._host_late_real < CATCH_UP_S
+        if moved > limit and (host_stalled or self._unread_force()):
+            if self._deferred * UNMONITORED_CHECK_S < CATCH_UP_S:
+                self._deferred += 1
+                return
+        self._deferred = 0
+        if moved > limit:
+            self.stall_trip = (moved, self.check_gaps_s[-1] if self.check_gaps_s else 0.0)
+            self._on_fault(
+                LinkLost(
+                    f"load cell DAQ stream stalled: no force sample over the last "
+                    f"{moved * 1e3:.1f} mm of injection (loadcell.stall_distance_m = "
+                    f"{self.stall_distance_m:g})"
+                )
+            )
+
+    def _unread_force(self) -> bool:
+        """Bytes from the DAQ wait in the port (the reader thread has not run yet)."""
+        try:
+            return bool(self.loadcell.port.in_waiting)
+        except (OSError, ValueError, TypeError, AttributeError):
+            return False
 
     def wait_status(self, after_count: int, timeout_s: float = 2.0) -> GrblStatus:
         """The first status report polled after `after_count` reports."""
@@ -174,6 +324,9 @@ class Acquisition:
     def _on_frame(self, frame: Frame, jpeg: bytes) -> None:
         self.frames += 1
         self.writer.frame(frame.t_ns, jpeg, frame.sequence, frame.device_t_ns)
+
+    def _on_drop(self, frame: Frame, missing: int) -> None:
+        self.record_fault(f"camera: {missing} frames dropped before this one", missing, frame.t_ns)
 
     # -- checks ----------------------------------------------------------------------------
     def raise_fault(self) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -162,9 +163,13 @@ class CameraThread:
         on_frame: object,
         *,
         jpeg_quality: int = 90,
+        on_drop: Callable[[Frame, int], None] | None = None,
     ) -> None:
+        import cv2  # noqa: F401  (imported here, not in the thread: an import holds the GIL)
+
         self.camera = camera
         self.on_frame = on_frame
+        self.on_drop = on_drop
         self.jpeg_quality = jpeg_quality
         self.drops = FrameDropDetector(fps)
         self.error: Exception | None = None
@@ -188,7 +193,11 @@ class CameraThread:
                 frame = self.camera.read()
                 if frame is None:
                     return
-                self.drops.add(frame.device_t_ns if frame.device_t_ns is not None else frame.t_ns)
+                missing = self.drops.add(
+                    frame.device_t_ns if frame.device_t_ns is not None else frame.t_ns
+                )
+                if missing and self.on_drop is not None:
+                    self.on_drop(frame, missing)
                 t0 = time.perf_counter()
                 ok, buf = cv2.imencode(".jpg", frame.image, params)
                 self.encode_s += time.perf_counter() - t0

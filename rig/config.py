@@ -187,6 +187,12 @@ class LoadCellConfig(Section):
     capacity_n: float = num(4.5, "load cell capacity", lo=0, lo_open=True)
     force_limit_n: float = num(4.0, "feed hold when |force| exceeds this", lo=0, lo_open=True)
     stall_timeout_s: float = num(0.5, "no sample for this long: link lost", lo=0.005, hi=60)
+    stall_distance_m: float = num(
+        0.005,
+        "injection stopped when the injector has moved this far past the newest force sample",
+        lo=1e-4,
+        hi=0.1,
+    )
     calibration: tuple[tuple[float, float], ...] = field(
         default=((0.0, 0.0), (20000.0, 2.0)),
         metadata={"doc": "[ADC counts, newtons] points (two-point or multi-point)"},

@@ -221,12 +221,13 @@ class ProtocolRun:
             status_rate_hz=self.config.injector.status_rate_hz,
             jpeg_quality=self.config.camera.jpeg_quality,
             camera_fps=self.config.camera.fps,
+            stall_distance_m=self.config.loadcell.stall_distance_m,
         )
         reason: str | None = None
         try:
             self.acq.start()
             for i in range(1, p.runs + 1):
-                self.run_index = i
+                self.run_index = self.acq.run_index = i
                 self.outcomes.append(self._one_run(i))
             self.run_index = 0
             self.event(

@@ -3,8 +3,8 @@ cell and camera emulated: ten runs without a false stop, and a host killed with 
 middle of an injection leaves at most the streamed window to run on.
 
 The firmware runs at real time (grbl-sim cannot keep up with a faster clock on a small
-machine), so the case locks up early: a wide, rough pipe (D = 0.1 m, mu = 2: the closed
-form's lock-up at 79 mm), injected and withdrawn at 0.2 m/s.
+machine), so the case locks up early: a wide, rough pipe (D = 0.1 m, mu = 1: the closed
+form's lock-up at 0.159 m), injected and withdrawn at 0.2 m/s.
 """
 
 import os
@@ -21,7 +21,12 @@ from sim.recording import RecordingReader
 
 pytest_plugins = ["grbl_targets"]
 
+# loadcell.stall_distance_m: 5 mm is 25 ms at 0.2 m/s, and on a loaded 2-core test machine (load
+# average 10 seen) the emulated DAQ misses 250 ms; these tests are about GRBL (the stall rule has
+# its own test in test_rig_stall.py).
 SHORT_LOCKUP = """
+[loadcell]
+stall_distance_m = 0.1
 [protocol]
 tare_s = 0.2
 settle_s = 0.1
@@ -33,7 +38,7 @@ height_px = 48
 [case.pipe]
 inner_diameter_m = 0.1
 [case.friction]
-dynamic = 2.0
+dynamic = 1.0
 [case.injection]
 speed_m_s = 0.2
 target_length_m = 0.5
@@ -76,7 +81,7 @@ def test_ten_runs_on_genuine_grbl_without_a_false_stop(genuine, tmp_path, capsys
     assert kinds.count("lockup") == 10 and kinds.count("withdraw_start") == 10
     assert kinds.count("run_end") == 10 and "safety_stop" not in kinds
     lockups = [e.value for e in events if e.kind == "lockup"]
-    assert all(0.05 < v < 0.085 for v in lockups), lockups  # the closed form: 79 mm
+    assert all(0.1 < v < 0.165 for v in lockups), lockups  # the closed form: 0.159 m
     # Withdrawn after every run: the firmware's own last report is back at the origin.
     final = genuine.sim.query()
     assert final is not None and final.startswith("<Idle|")
@@ -85,11 +90,12 @@ def test_ten_runs_on_genuine_grbl_without_a_false_stop(genuine, tmp_path, capsys
 
 def test_kill_9_mid_injection_stops_the_rod_within_the_window(genuine, tmp_path):
     window_mm = InjectorConfig().stream_window_m * 1e3
-    extra = SHORT_LOCKUP.replace("dynamic = 2.0", "dynamic = 0.54").replace(
+    extra = SHORT_LOCKUP.replace("dynamic = 1.0", "dynamic = 0.54").replace(
         "target_length_m = 0.5", "target_length_m = 1.5"
     )  # lock-up near 0.3 m: far beyond where the host dies
     cfg = _rig_toml(tmp_path, genuine.device_path, extra)
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
     host = subprocess.Popen(
         [sys.executable, "-m", "sim.cli", "rig", "run", "--config", str(cfg), "--yes",
          "--runs", "1", "--devices", "injector=real,loadcell=emulated,camera=emulated"],

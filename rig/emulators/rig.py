@@ -140,7 +140,7 @@ class ReportedLength:
     """Injected length at time t from a real injector's status reports (the last two,
     extrapolated at most `horizon_ns` beyond the newer): the emulated sensors' input."""
 
-    def __init__(self, horizon_ns: int = 50_000_000) -> None:
+    def __init__(self, horizon_ns: int = 100_000_000) -> None:
         self.devices: RigDevices | None = None
         self.horizon_ns = horizon_ns
         self._last: tuple[Any, Any] = (None, None)

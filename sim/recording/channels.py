@@ -148,6 +148,7 @@ EVENT_KINDS: tuple[str, ...] = (
     "safety_stop",
     "note",
     "target_reached",
+    "fault",  # a device fault as it happened (garbage, CRC errors, drops, stalls, lost links)
 )
 
 METADATA_CASE = "case"
