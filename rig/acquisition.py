@@ -287,10 +287,10 @@ class Acquisition:
         # Samples waiting unread, or this check itself woke late: the host stalled, not the
         # stream; its reader gets a few more checks (at most CATCH_UP_S) to catch up.
         host_stalled = time.monotonic() - self._host_late_real < CATCH_UP_S
-        if moved > limit and (host_stalled or self._unread_force()):
-            if self._deferred * UNMONITORED_CHECK_S < CATCH_UP_S:
-                self._deferred += 1
-                return
+        catching_up = self._deferred * UNMONITORED_CHECK_S < CATCH_UP_S
+        if moved > limit and catching_up and (host_stalled or self._unread_force()):
+            self._deferred += 1
+            return
         self._deferred = 0
         if moved > limit:
             self.stall_trip = (moved, self.check_gaps_s[-1] if self.check_gaps_s else 0.0)
