@@ -5,9 +5,10 @@
 jog cancel, 0x18 soft reset) written at once, between lines if need be. A
 reader thread parses everything GRBL sends: responses, status reports
 `<State|MPos:..|FS:..>` or `<State|WPos:..|WCO:..>`, `ALARM:N` (raised as
-`GrblAlarm` with GRBL's meaning), the banner. Status reports are stamped at the
-midpoint of the `?` and its answer; the half round trip is the stamp's
-uncertainty.
+`GrblAlarm` with GRBL's meaning), the banner. Status reports are stamped when
+GRBL took them: the midpoint of the `?` and its answer, less the report's own
+time on a paced serial line (~5 ms at 115200 baud); the half round trip is the
+stamp's uncertainty.
 
 What genuine GRBL 1.1h does, and the driver relies on (measured on the
 unmodified firmware in grbl-sim, see rig/emulators/genuine.py):
@@ -169,6 +170,7 @@ class GrblDriver:
         self._status_seq = 0
         self._query_sent_ns = 0
         self._query_sent_real = 0.0
+        self._round_trips: collections.deque[int] = collections.deque(maxlen=64)
         self._banner = threading.Event()
         self._ready = threading.Event()  # a banner since the last reset: GRBL listens
         self._running = threading.Event()
@@ -362,6 +364,17 @@ class GrblDriver:
         self.alarm = None
 
     # -- bytes in ----------------------------------------------------------------------
+    def _report_delay_ns(self, rtt_ns: int, length: int) -> int:
+        """When GRBL took the report, after the `?` went out: the midpoint of the round
+        trip, less the report's own time on the line where the line is paced (10 bits a
+        byte at the port's baud, ~5 ms for 60 bytes at 115200: GRBL takes the report, then
+        sends it). A pty is not paced: its round trips are shorter than that line time."""
+        baud = float(getattr(self.port, "baudrate", 0) or 0)
+        line_ns = int((length + 2) * 10 / baud * 1e9) if baud > 0 else 0
+        self._round_trips.append(rtt_ns)
+        paced = line_ns > 0 and min(self._round_trips) >= 0.8 * line_ns
+        return max(rtt_ns - line_ns, 0) // 2 if paced else rtt_ns // 2
+
     def _lost(self, message: str) -> None:
         if self.link_error is None:
             queued = None
@@ -406,7 +419,7 @@ class GrblDriver:
             with self._status_cond:
                 sent = self._query_sent_ns
                 rtt = now - sent if sent else 0
-                stamp = sent + rtt // 2 if sent else now
+                stamp = sent + self._report_delay_ns(rtt, len(line)) if sent else now
                 try:
                     st = parse_status(line, stamp, rtt, self.wco_mm)
                 except ValueError:

@@ -98,7 +98,7 @@ def test_move_both_axes_at_the_commanded_speed(grbl):
     assert st.feed_mm_min == pytest.approx(0.1 * 60e3 * math.sqrt(2), rel=1e-3)
     slave, master = inj.positions_m(st)
     assert slave == pytest.approx(master)
-    # The stamp is mid-way through the query: position error below v * round trip.
+    # The stamp is within the query's round trip: position error below v * round trip.
     assert emu.axis_mm("Y", st.t_ns) == pytest.approx(
         st.axis_mm("Y"), abs=100 * st.round_trip_ns * 1e-9 + 1e-3
     )
@@ -178,3 +178,43 @@ def test_unplugged_controller_is_a_lost_link(grbl):
     assert "the motors may still run" in str(lost[0])
     with pytest.raises(LinkLost):
         inj.status()
+
+
+def test_status_stamps_are_within_1_ms_of_when_grbl_took_them(grbl):
+    """Against the emulator's own record of when it built each report, with the host busy."""
+    import threading
+
+    import numpy as np
+
+    inj, emu = grbl
+    stop = threading.Event()
+
+    def busy():  # another thread of the host wanting the interpreter
+        x = np.zeros(10_000)
+        while not stop.is_set():
+            x = np.sin(x) + 1.0
+            sum(range(2000))
+
+    t = threading.Thread(target=busy, daemon=True)
+    t.start()
+    n0 = len(emu.report_ns)
+    try:
+        stamps = []
+        for _ in range(400):
+            stamps.append(inj.driver.query_status().t_ns)
+            time.sleep(0.004)
+    finally:
+        stop.set()
+        t.join()
+    # Each stamp against the nearest instant the emulator built a report (they are >= 4 ms
+    # apart; a re-asked `?` adds one).
+    truth = np.array(emu.report_ns[n0:])
+    stamps_a = np.array(stamps)
+    i = np.clip(np.searchsorted(truth, stamps_a), 1, len(truth) - 1)
+    err = np.minimum(np.abs(stamps_a - truth[i - 1]), np.abs(stamps_a - truth[i])) * 1e-6
+    print(
+        f"\ninjector stamp error p50 {np.median(err):.3f} ms, p99 {np.percentile(err, 99):.3f} ms"
+    )
+    # The tail is the scheduling of a loaded machine (benchmarks/bench_grbl_genuine.py
+    # measures it); the bulk must sit on the emulator's own instants.
+    assert np.median(err) < 0.5

@@ -161,6 +161,7 @@ class GrblEmulator:
         self.absolute = True
         self.feed_mm_min: float | None = None
         self.rx_log: list[tuple[int, bytes]] = []
+        self.report_ns: list[int] = []  # rig time each status report was taken
         self.lines: list[str] = []
         self.halted = False  # ALARM:1/2: deaf but to a reset
         self._halt_ns = 0
@@ -402,6 +403,7 @@ class GrblEmulator:
         self._send(self.banner.decode() + (UNLOCK_MSG if self.state == "Alarm" else ""))
 
     def _status(self, now: int) -> str:
+        self.report_ns.append(now)
         pos = self._position(now)
         speed = 0.0
         if self.move is not None:
