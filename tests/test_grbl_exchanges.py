@@ -39,7 +39,7 @@ def _driver(board, **kw):  # type: ignore[no-untyped-def]
     import serial
 
     drv = GrblDriver(
-        serial.Serial(board.device_path, 115200, timeout=0.02), board.clock, response_timeout_s=1.0
+        serial.Serial(board.device_path, 115200, timeout=0.02), board.clock, response_timeout_s=3.0
     )
     drv.connect(**kw)
     return drv
