@@ -348,6 +348,11 @@ class Acquisition:
         if self.camera is not None:
             out["camera_frames"] = str(self.camera.drops.frames)
             out["camera_dropped"] = str(self.camera.drops.dropped)
+            lag = np.asarray(self.camera.grab_lag_ns, dtype=np.float64)
+            if len(lag):  # how late the host grabbed frames (their stamps are the device's)
+                out["camera_grab_lag_p50_ms"] = f"{np.percentile(lag, 50) * 1e-6:.4g}"
+                out["camera_grab_lag_p99_ms"] = f"{np.percentile(lag, 99) * 1e-6:.4g}"
+        out["fault_events"] = str(self.fault_events)
         out |= {
             f"daq_{k}": str(v)
             for k, v in self.loadcell.stats().items()

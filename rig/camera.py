@@ -1,15 +1,22 @@
-"""The camera: one interface, an OpenCV driver, and drop detection from timestamps.
+"""The camera: one interface, an OpenCV driver, drop detection and the device clock's map.
 
-Every frame is stamped with the rig clock the moment it is grabbed
-(`Frame.t_ns`), and with the device's own timestamp when the backend gives one
-(`device_t_ns`, on the rig clock's scale only for emulated cameras; for OpenCV
-it is the backend's position in ns, used for spacing, not for alignment).
-Dropped frames are found from the spacing of the stamps, never assumed from a
-frame counter: `FrameDropDetector`.
+A driver stamps each frame with the rig clock the moment it is grabbed
+(`Frame.t_ns`) and with the device's own timestamp when the backend gives one
+(`device_t_ns`: OpenCV's V4L2 backend gives the driver's buffer timestamp as
+CAP_PROP_POS_MSEC; the emulated camera has its own clock). Grab stamps are late
+by however long the host took to get to the frame (46-130 ms seen under load),
+so `CameraThread` maps the device stamps onto the rig clock the way the DAQ's
+sample clock is mapped (`rig.daq.SampleClockFit`, with the device nanosecond
+as the "sample"): rate from the lower envelope of (grab - device), offset from
+the least-delayed grab. Recorded frames carry the mapped stamp (monotone), the
+grab lag is kept for the sync report. Dropped frames are found from the
+spacing of the device stamps, never assumed from a frame counter:
+`FrameDropDetector`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -176,6 +183,20 @@ class CameraThread:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="camera", daemon=True)
         self.encode_s = 0.0
+        from rig.daq import SampleClockFit
+
+        # One "sample" per device nanosecond: period 1 ns nominal, a window of 4096 frames.
+        self.device_clock = SampleClockFit(1e9, window=4096, min_span_s=1.0, bucket=1)
+        self.grab_lag_ns: list[int] = []  # grab stamp - mapped stamp, per frame
+
+    def map_stamp(self, frame: Frame) -> Frame:
+        """The frame with its device stamp mapped onto the rig clock (grab stamp if none)."""
+        if frame.device_t_ns is None:
+            return frame
+        self.device_clock.update(frame.device_t_ns, frame.t_ns)
+        t = int(self.device_clock.stamp(np.array([frame.device_t_ns], dtype=np.int64))[0])
+        self.grab_lag_ns.append(frame.t_ns - t)
+        return dataclasses.replace(frame, t_ns=t)
 
     def start(self) -> None:
         self._thread.start()
@@ -193,6 +214,7 @@ class CameraThread:
                 frame = self.camera.read()
                 if frame is None:
                     return
+                frame = self.map_stamp(frame)
                 missing = self.drops.add(
                     frame.device_t_ns if frame.device_t_ns is not None else frame.t_ns
                 )

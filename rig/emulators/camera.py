@@ -1,7 +1,10 @@
 """An emulated camera behind the `rig.camera.Camera` interface.
 
-Frames come at `fps` on the rig clock; each carries the device's own stamp
-(the nominal exposure time) and the host's stamp at grab. The picture comes
+Frames come at `fps` on the camera's own clock; each carries the device's own
+stamp (the exposure time on that clock) and the host's stamp at grab. The
+camera's clock is the rig clock by default; `clock_offset_ns` and `drift_ppm`
+give it its own epoch and rate, as a real camera's has (`true_t_ns` maps a
+device stamp back to the rig time of the exposure, for tests). The picture comes
 from `physics.frame(t, injected_length)` or, without one, a synthetic view of
 an empty pipe. `drop(n)` loses the next n frames (the sequence counter still
 advances, as a real camera's would).
@@ -29,8 +32,12 @@ class EmulatedCamera:
         fps: float = 60000 / 1001,
         width_px: int = 320,
         height_px: int = 64,
+        clock_offset_ns: int = 0,
+        drift_ppm: float = 0.0,
     ) -> None:
         self.clock = clock
+        self.clock_offset_ns = clock_offset_ns
+        self.drift = drift_ppm * 1e-6
         self.physics = physics
         self.length_source = length_source
         self.fps = fps
@@ -58,10 +65,19 @@ class EmulatedCamera:
         self._t0_ns = self.clock.now_ns()
         self._index = 0
 
+    def device_t_ns(self, rig_t_ns: int) -> int:
+        """The camera clock's reading at rig time t."""
+        return self.clock_offset_ns + int(round(rig_t_ns * (1 + self.drift)))
+
+    def true_t_ns(self, device_t_ns: int) -> int:
+        """The rig time at which the camera's clock read `device_t_ns`."""
+        return int(round((device_t_ns - self.clock_offset_ns) / (1 + self.drift)))
+
     def read(self) -> Frame | None:
         while not self._closed.is_set():
-            device_t = self._t0_ns + int(round(self._index * self.period_ns))
-            self.clock.sleep_until(device_t)
+            exposure = self._t0_ns + int(round(self._index * self.period_ns))
+            self.clock.sleep_until(exposure)
+            device_t = self.device_t_ns(exposure)
             index = self._index
             self._index += 1
             with self._lock:
@@ -71,7 +87,7 @@ class EmulatedCamera:
                     continue
             image = None
             if self.physics is not None:
-                image = self.physics.frame(device_t, self.length_source(device_t))
+                image = self.physics.frame(exposure, self.length_source(exposure))
             if image is None:
                 image = self._background.copy()
                 col = index % self.width_px
