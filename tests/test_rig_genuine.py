@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+import serial
+
 from rig.config import InjectorConfig
 from sim.cli import main
 from sim.recording import RecordingReader
@@ -144,3 +146,17 @@ def test_kill_9_mid_injection_stops_the_rod_within_the_window(genuine, tmp_path)
     )
     assert y_end >= y_kill and travel <= 25.0
     assert y_end < 1000  # nowhere near the 1.5 m the host had asked for
+
+
+def test_rig_check_fails_on_a_controller_locked_by_homing(genuine, tmp_path, capsys):
+    raw = serial.Serial(genuine.device_path, 115200, timeout=0.5)
+    raw.write(b"$22=1\n")
+    assert genuine.sim.wait_line(lambda ln: ln == "ok", 2.0) is not None
+    raw.close()
+    genuine.power_cycle()  # homing enabled: GRBL powers up in Alarm, without an ALARM line
+    cfg = _rig_toml(tmp_path, genuine.device_path)
+    args = ["rig", "check", "--config", str(cfg), "--self-test-s", "0.2",
+            "--devices", "injector=real,loadcell=emulated,camera=emulated"]  # fmt: skip
+    assert main(args) != 0
+    err = capsys.readouterr().err
+    assert "in Alarm at power-up: homing is enabled ($22=1)" in err and err.count("\n") == 1
