@@ -218,3 +218,39 @@ def test_status_stamps_are_within_1_ms_of_when_grbl_took_them(grbl):
     # The tail is the scheduling of a loaded machine (benchmarks/bench_grbl_genuine.py
     # measures it); the bulk must sit on the emulator's own instants.
     assert np.median(err) < 0.5
+
+
+def test_streamed_move_keeps_at_most_the_window_queued(grbl):
+    inj, emu = grbl
+    inj.configure()
+    inj.zero()
+    window_mm = inj.config.stream_window_m * 1e3
+    stream = inj.stream_move(0.15, 0.2)
+    ahead = []
+    while not stream.finished.is_set():
+        with emu._lock:  # what the emulated planner holds beyond the motors' position
+            now = emu.clock.now_ns()
+            end = emu.queue[-1][0] if emu.queue else (emu.move.end_mm if emu.move else None)
+            if end is not None:
+                ahead.append(float(end[1] - emu.position_at(now)[1]))
+        time.sleep(0.001)  # sampling pace, not a wait
+    assert stream.error is None and stream.segments >= 100  # 1.25 mm segments
+    assert max(ahead) <= window_mm + 1e-6
+    st = _state(inj, "Idle")
+    assert inj.injected_length_m(st) == pytest.approx(0.15, abs=1e-6)  # the segments add up
+
+
+def test_lost_link_says_the_motors_may_still_run(grbl):
+    inj, emu = grbl
+    inj.configure()
+    lost = []
+    inj.driver.on_link_lost = lost.append
+    stream = inj.stream_move(0.2, 0.2)
+    _until(lambda: inj.status().axis_mm("Y") > 20, what="20 mm of the stream")
+    emu.unplug()
+    _until(lambda: lost, what="the lost link")
+    text = str(lost[0])
+    assert "the motors may still run: at most the queued motion" in text
+    queued = float(text.split("queued motion, ")[1].split(" mm")[0])
+    assert 0 < queued <= inj.config.stream_window_m * 1e3
+    stream.join(3)

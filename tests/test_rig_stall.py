@@ -1,5 +1,6 @@
-"""A stalled load-cell stream stops the injection before 5 mm go unmonitored, and faults go
-into the recording as timestamped "fault" events (emulated devices, real drivers)."""
+"""A stalled load-cell stream stops the injection before 5 mm go unmonitored, faults go
+into the recording as timestamped "fault" events, and a lost injector link is not called a
+stop (emulated devices, real drivers)."""
 
 import threading
 import time
@@ -109,3 +110,22 @@ def test_faults_are_recorded_as_they_happen(rig, tmp_path):
         assert what in text, text
     assert all(e.t_ns >= marks["t_ns"] and e.run == 1 for e in faults if "load cell: " in e.text)
     assert result.sync["daq_crc_errors"] != "0"
+
+
+def test_a_lost_injector_link_is_not_reported_as_motors_stopped(rig, tmp_path):
+    config, emu = rig({"case.injection.target_length_m": 0.5, "loadcell.stall_distance_m": 0.1})
+
+    def unplug_when_injecting():
+        _until(lambda: emu.grbl.state == "Run" and emu.grbl.axis_mm("Y") > 20)
+        emu.grbl.unplug()
+
+    threading.Thread(target=unplug_when_injecting, daemon=True).start()
+    proto = ProtocolRun(config, emu.devices, ScriptedOperator(), tmp_path / "l.mcap")
+    with pytest.raises(SafetyStop) as info:
+        proto.run()
+    text = str(info.value)
+    assert "the motors may still run: at most the queued motion" in text
+    assert "motors not confirmed stopped" in text and "motors stopped" not in text
+    with RecordingReader(proto.path) as r:
+        (stop,) = [e for e in r.events() if e.kind == "safety_stop"]
+    assert "the motors may still run" in stop.text
