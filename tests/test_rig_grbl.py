@@ -62,6 +62,11 @@ def test_parse_status():
     st = parse_status("<Hold:0|MPos:1.500,-2.000,0.000|FS:120,0|WCO:0,0,0>", 5, 2)
     assert (st.state, st.mpos_mm, st.feed_mm_min, st.t_ns) == ("Hold:0", (1.5, -2.0, 0.0), 120, 5)
     assert st.axis_mm("Y") == -2.0
+    # $10=0: work positions, with the offset from this report or an earlier one
+    st = parse_status("<Idle|WPos:5.000,1.000,0.000|FS:0,0|WCO:-3.000,0.500,0.000>")
+    assert st.mpos_mm == (2.0, 1.5, 0.0) and st.wpos_mm == (5.0, 1.0, 0.0)
+    st = parse_status("<Run|WPos:6.000,1.000,0.000|FS:600,0>", wco_mm=st.wco_mm)
+    assert st.mpos_mm == (3.0, 1.5, 0.0)
 
 
 def test_connect_and_configure_send_exact_bytes(grbl):
