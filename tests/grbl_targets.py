@@ -3,7 +3,7 @@ GRBL 1.1h (unmodified firmware built for the host by grbl-sim, behind a pty).
 
 `grbl_sim_exe` builds grbl_sim.exe once per source version into pytest's cache
 (seconds) and skips, with the reason, where the source or a compiler is
-missing. Test modules import the fixtures from here.
+missing. Test modules load the fixtures with `pytest_plugins = ["grbl_targets"]`.
 """
 
 from __future__ import annotations
