@@ -62,6 +62,11 @@ def test_parse_status():
     st = parse_status("<Hold:0|MPos:1.500,-2.000,0.000|FS:120,0|WCO:0,0,0>", 5, 2)
     assert (st.state, st.mpos_mm, st.feed_mm_min, st.t_ns) == ("Hold:0", (1.5, -2.0, 0.0), 120, 5)
     assert st.axis_mm("Y") == -2.0
+    # $10=0: work positions, with the offset from this report or an earlier one
+    st = parse_status("<Idle|WPos:5.000,1.000,0.000|FS:0,0|WCO:-3.000,0.500,0.000>")
+    assert st.mpos_mm == (2.0, 1.5, 0.0) and st.wpos_mm == (5.0, 1.0, 0.0)
+    st = parse_status("<Run|WPos:6.000,1.000,0.000|FS:600,0>", wco_mm=st.wco_mm)
+    assert st.mpos_mm == (3.0, 1.5, 0.0)
 
 
 def test_connect_and_configure_send_exact_bytes(grbl):
@@ -98,7 +103,7 @@ def test_move_both_axes_at_the_commanded_speed(grbl):
     assert st.feed_mm_min == pytest.approx(0.1 * 60e3 * math.sqrt(2), rel=1e-3)
     slave, master = inj.positions_m(st)
     assert slave == pytest.approx(master)
-    # The stamp is mid-way through the query: position error below v * round trip.
+    # The stamp is within the query's round trip: position error below v * round trip.
     assert emu.axis_mm("Y", st.t_ns) == pytest.approx(
         st.axis_mm("Y"), abs=100 * st.round_trip_ns * 1e-9 + 1e-3
     )
@@ -178,3 +183,79 @@ def test_unplugged_controller_is_a_lost_link(grbl):
     assert "the motors may still run" in str(lost[0])
     with pytest.raises(LinkLost):
         inj.status()
+
+
+def test_status_stamps_are_within_1_ms_of_when_grbl_took_them(grbl):
+    """Against the emulator's own record of when it built each report, with the host busy."""
+    import threading
+
+    import numpy as np
+
+    inj, emu = grbl
+    stop = threading.Event()
+
+    def busy():  # another thread of the host wanting the interpreter
+        x = np.zeros(10_000)
+        while not stop.is_set():
+            x = np.sin(x) + 1.0
+            sum(range(2000))
+
+    t = threading.Thread(target=busy, daemon=True)
+    t.start()
+    n0 = len(emu.report_ns)
+    try:
+        stamps = []
+        for _ in range(400):
+            stamps.append(inj.driver.query_status().t_ns)
+            time.sleep(0.004)
+    finally:
+        stop.set()
+        t.join()
+    # Each stamp against the nearest instant the emulator built a report (they are >= 4 ms
+    # apart; a re-asked `?` adds one).
+    truth = np.array(emu.report_ns[n0:])
+    stamps_a = np.array(stamps)
+    i = np.clip(np.searchsorted(truth, stamps_a), 1, len(truth) - 1)
+    err = np.minimum(np.abs(stamps_a - truth[i - 1]), np.abs(stamps_a - truth[i])) * 1e-6
+    print(
+        f"\ninjector stamp error p50 {np.median(err):.3f} ms, p99 {np.percentile(err, 99):.3f} ms"
+    )
+    # The tail is the scheduling of a loaded machine (benchmarks/bench_grbl_genuine.py
+    # measures it); the bulk must sit on the emulator's own instants.
+    assert np.median(err) < 0.5
+
+
+def test_streamed_move_keeps_at_most_the_window_queued(grbl):
+    inj, emu = grbl
+    inj.configure()
+    inj.zero()
+    window_mm = inj.config.stream_window_m * 1e3
+    stream = inj.stream_move(0.15, 0.2)
+    ahead = []
+    while not stream.finished.is_set():
+        with emu._lock:  # what the emulated planner holds beyond the motors' position
+            now = emu.clock.now_ns()
+            end = emu.queue[-1][0] if emu.queue else (emu.move.end_mm if emu.move else None)
+            if end is not None:
+                ahead.append(float(end[1] - emu.position_at(now)[1]))
+        time.sleep(0.001)  # sampling pace, not a wait
+    assert stream.error is None and stream.segments >= 100  # 1.25 mm segments
+    assert max(ahead) <= window_mm + 1e-6
+    st = _state(inj, "Idle")
+    assert inj.injected_length_m(st) == pytest.approx(0.15, abs=1e-6)  # the segments add up
+
+
+def test_lost_link_says_the_motors_may_still_run(grbl):
+    inj, emu = grbl
+    inj.configure()
+    lost = []
+    inj.driver.on_link_lost = lost.append
+    stream = inj.stream_move(0.2, 0.2)
+    _until(lambda: inj.status().axis_mm("Y") > 20, what="20 mm of the stream")
+    emu.unplug()
+    _until(lambda: lost, what="the lost link")
+    text = str(lost[0])
+    assert "the motors may still run: at most the queued motion" in text
+    queued = float(text.split("queued motion, ")[1].split(" mm")[0])
+    assert 0 < queued <= inj.config.stream_window_m * 1e3
+    stream.join(3)

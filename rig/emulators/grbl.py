@@ -164,6 +164,7 @@ class GrblEmulator:
         self.feed_mm_min: float | None = None
         self.feed_override = 100  # percent (realtime 0x90-0x94)
         self.rx_log: list[tuple[int, bytes]] = []
+        self.report_ns: list[int] = []  # rig time each status report was taken
         self.lines: list[str] = []
         self.halted = False  # ALARM:1/2: deaf but to a reset
         self._halt_ns = 0
@@ -444,6 +445,7 @@ class GrblEmulator:
         self._send(self.banner.decode() + (UNLOCK_MSG if self.state == "Alarm" else ""))
 
     def _status(self, now: int) -> str:
+        self.report_ns.append(now)
         pos = self._position(now)
         speed = 0.0
         if self.move is not None:

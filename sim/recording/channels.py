@@ -149,6 +149,7 @@ EVENT_KINDS: tuple[str, ...] = (
     "note",
     "target_reached",
     "twin_lag",  # the virtual rig's live twin fell behind the clock; value: the lag, s
+    "fault",  # a device fault as it happened (garbage, CRC errors, drops, stalls, lost links)
 )
 
 METADATA_CASE = "case"
