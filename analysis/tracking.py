@@ -82,7 +82,7 @@ class Calibration:
     """"injector_edge" (found in the image) or "nominal" (taken from the nominal camera)."""
     walls: str = "edges"
     """"optics" (the glass's optics fitted, `analysis.wallfit`) or "edges" (steepest steps)."""
-    wall_fit: dict[str, float] | None = None
+    wall_fit: dict[str, float | None] | None = None
     """The fitted optics (`analysis.wallfit.WallFit` as a dict) when walls == "optics"."""
 
     def to_dict(self) -> dict[str, Any]:
@@ -369,6 +369,12 @@ def _fit_optics(
         return None
     if not 0.75 < fit.inner_radius_px / half_px < 1.33:
         return None
+    # The interior's transmission falls to 0 at the wall: the darkest rows of the
+    # blurred profile lie up to 2 px inside the fitted wall, never outside it. A
+    # picture without that dip (idealised glass bands) is not this model's.
+    dip = fit.dip_radius_px
+    if dip is None or not dip - 0.5 <= fit.inner_radius_px <= dip + 2.0:
+        return None
     return fit
 
 
@@ -623,28 +629,35 @@ def _track_columns(
             s[i] = 0.25 * a[i - 1] + 0.5 * a[i] + 0.25 * a[i + 1]
             g[i - 1] = 0.5 * (s[i] - s[i - 2])
         g[hi - 1] = 0.5 * (s[hi] - s[hi - 2])
+        g_min = 0.4 * min_contrast  # weaker extremes are noise, not edges
         for i in range(lo + 1, hi):
             gi = g[i]
-            if gi > 0.0:
+            if gi > g_min:
                 if gi >= g[i - 1] and gi > g[i + 1] and n_up < ups.size:
                     ups[n_up] = i
                     n_up += 1
-            elif gi < 0.0 and gi <= g[i - 1] and gi < g[i + 1] and n_down < downs.size:
+            elif gi < -g_min and gi <= g[i - 1] and gi < g[i + 1] and n_down < downs.size:
                 downs[n_down] = i
                 n_down += 1
         best = 0.0
         bt = -1
         bb = -1
+        other_width = False
         for p in range(n_up):
             t = ups[p]
             for q in range(n_down):
                 d = downs[q] - t
-                if min_width - 1.0 <= d <= max_width + 1.0 and g[t] - g[downs[q]] > best:
-                    best = g[t] - g[downs[q]]
-                    bt = t
-                    bb = downs[q]
+                if d < 2:
+                    continue
+                if min_width - 1.0 <= d <= max_width + 1.0:
+                    if g[t] - g[downs[q]] > best:
+                        best = g[t] - g[downs[q]]
+                        bt = t
+                        bb = downs[q]
+                else:
+                    other_width = True
         if bt < 0:
-            status[j] = 1
+            status[j] = 2 if other_width else 1  # an object of another width, or none
             continue
         peak = s[bt]
         for i in range(bt, bb + 1):

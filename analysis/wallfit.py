@@ -56,6 +56,8 @@ class WallFit:
     """Radius of the defocus disc (its line spread is a semicircle) besides the Gaussian."""
     relative_residual: float
     """Rms residual / mean level of the profiles (robust weights)."""
+    dip_radius_px: float | None = None
+    """Half the distance between the darkest rows next to the walls (the first guess)."""
 
     def camera(self, base: CameraModel, inner_diameter_m: float) -> CameraModel:
         """`base` with the fitted pixel size, axis, tilt and wall thickness."""
@@ -179,7 +181,8 @@ def fit_walls(
         fit = np.einsum("bir,bi->br", pix, coef)
         return data - fit, fit
 
-    rho0 = _dip_radius(data, a_rows - r0) or inner_radius_px
+    dip = _dip_radius(data, a_rows - r0)
+    rho0 = dip or inner_radius_px
     lo = np.array([-np.inf, -0.2, 4.0, 0.1, 1.02, 5.0, 3.0, 0.0])
     hi = np.array([np.inf, 0.2, height, 6.0, 2.5, 85.0, 60.0, 8.0])
     steps = np.array([0.01, 1e-5, 0.01, 0.01, 1e-3, 0.1, 0.1, 0.02])
@@ -241,6 +244,7 @@ def fit_walls(
         diffuser_edge_deg=float(p[6]),
         defocus_px=float(p[7]),
         relative_residual=rel,
+        dip_radius_px=dip,
     )
 
 
