@@ -639,6 +639,15 @@ def _track_columns(
             elif gi < -g_min and gi <= g[i - 1] and gi < g[i + 1] and n_down < downs.size:
                 downs[n_down] = i
                 n_down += 1
+        # An edge hidden in bridged (unusable) rows: the run's ends are candidates.
+        for i in range(lo + 1, hi):
+            if good[i] != good[i - 1]:
+                if g[i] > 0.0 and n_up < ups.size:
+                    ups[n_up] = i
+                    n_up += 1
+                elif g[i] < 0.0 and n_down < downs.size:
+                    downs[n_down] = i
+                    n_down += 1
         best = 0.0
         bt = -1
         bb = -1
@@ -818,8 +827,8 @@ def _centre_kernel(
         a = j - 1 if j > 0 and ok[j - 1] else j
         b = j + 1 if j < n - 1 and ok[j + 1] else j
         slope = 0.0
-        if b > a:
-            slope = (centre[b] - centre[a]) / (b - a)
+        if b > a:  # from the edges' midpoints (centre[] is being overwritten)
+            slope = 0.5 * (top[b] + bottom[b] - top[a] - bottom[a]) / (b - a)
         stretch = math.sqrt(1.0 + slope * slope)
         weak_top = not (step_top[j] >= 0.7 * step_bottom[j])
         weak_bottom = not (step_bottom[j] >= 0.7 * step_top[j])
@@ -843,14 +852,16 @@ def _centre_kernel(
                 c = bottom[j] - hw_sub
             else:
                 c = 0.5 * (top[j] + bottom[j])
+        lost = doubt[j] == 3 or (near_top and near_bottom)
+        lost = lost or (doubt[j] != 0 and not (use_top or use_bottom))
+        if lost and abs(width[j] - 2 * hw) < 0.5 and not (near_top and near_bottom):
+            # Both edges in doubt but a plausible width apart: their middle.
+            lost = False
+            c = 0.5 * (top[j] + bottom[j])
         centre[j] = c
         if use_top or use_bottom:
             width[j] = 2 * hw_sub
-        if (
-            doubt[j] == 3
-            or (near_top and near_bottom)
-            or (doubt[j] != 0 and not (use_top or use_bottom))
-        ):
+        if lost:
             status[j] = 5
 
 

@@ -60,8 +60,9 @@ def test_fresnel_darkening_of_the_empty_pipe_matches_the_measured_numbers():
     assert at(cam.inner_radius_m / cam.pixel_size_m) == pytest.approx(0.863, abs=0.005)
     assert at(1.3) == pytest.approx(0.6, abs=0.03)
     assert at(0.5) == pytest.approx(0.4, abs=0.03)
-    # Glass: totally reflected rays inside the band, full transmission outside the pipe.
-    assert tables.background[0] == 0.0 or tables.background[0] < 0.05
+    # Grazing the outer surface nothing enters the glass; outside the pipe all light passes.
+    assert tables.background[1] < 0.2
+    assert tables.background[0] == 1.0
     # The renderer's empty pipe is these tables times the back-light.
     scene = optics.make_scene(CAM, dataclasses.replace(optics.BASE, noise_dn=0, shot_noise=0))
     img = optics.radiance(scene, None, ROD_D)
