@@ -708,8 +708,10 @@ def _track_columns(
                 break
         top_edge[j] = top
         bottom_edge[j] = bottom
-        step_top[j] = in_t - out_t
-        step_bottom[j] = in_b - out_b
+        # An outside level below 0 is the far wall's darkening behind a front-lit rod
+        # (reversed contrast): such an edge counts as weak.
+        step_top[j] = in_t - out_t if out_t > -0.05 else 0.0
+        step_bottom[j] = in_b - out_b if out_b > -0.05 else 0.0
         status[j] = 3 if other else 0
 
 
