@@ -68,6 +68,20 @@ def register(subparsers: Any) -> None:
     p.add_argument("-o", "--output", metavar="DIR", default="figures", help="default: figures/")
     p.set_defaults(handler=run_figures)
 
+    p = subparsers.add_parser(
+        "import-video",
+        help="import a separately filmed video into a recording, synchronised",
+        description="Put a camcorder file's frames on a recording's clock (by the start of "
+        "injection seen in both, or an LED flash: a 'note' event whose text starts with 'led' "
+        "and the LED's region in the video) and write a new recording with everything.",
+    )
+    p.add_argument("video", metavar="VIDEO", help="a video file OpenCV can read")
+    p.add_argument("recording", metavar="RECORDING", help="the run's recording (.mcap)")
+    p.add_argument("-o", "--output", metavar="FILE.mcap", help="default: RECORDING-video.mcap")
+    p.add_argument("--sync", choices=("injection", "led"), default="injection")
+    p.add_argument("--led-roi", metavar="X,Y,W,H", help="the LED's region in the video, px")
+    p.set_defaults(handler=run_import_video)
+
 
 def run_review(args: argparse.Namespace) -> int:
     from analysis.replay import has_display, how_to_open
@@ -86,6 +100,26 @@ def run_review(args: argparse.Namespace) -> int:
     print(how_to_open(review.path))
     if args.open and not has_display():
         print("no display here (DISPLAY / WAYLAND_DISPLAY unset): the viewer was not opened")
+    return 0
+
+
+def run_import_video(args: argparse.Namespace) -> int:
+    from analysis.errors import AnalysisError
+    from analysis.importvideo import import_video
+
+    roi = None
+    if args.led_roi:
+        try:
+            x, y, w, h = (int(v) for v in args.led_roi.split(","))
+        except ValueError:
+            raise AnalysisError(f"--led-roi {args.led_roi!r}: need X,Y,W,H (integers)") from None
+        roi = (x, y, w, h)
+    out = args.output or str(Path(args.recording).with_suffix("")) + "-video.mcap"
+    res = import_video(args.video, args.recording, out, sync=args.sync, led_roi=roi)
+    print(
+        f"{res.output}: {res.frames} frames at {res.fps:.3f} fps, synchronised by {args.sync} "
+        f"(video {res.video_event_s:.4f} s = recording t_ns {res.recording_event_ns})"
+    )
     return 0
 
 
