@@ -172,7 +172,7 @@ def import_video(
         raise AnalysisError(f"{video}: frame times do not increase")
     t_video = video_event_time(times, frames, sync, led_roi=led_roi, rows=rows)
     with RecordingReader(recording) as reader:
-        if reader.message_count(ch.FRAMES) > 0:
+        if reader.message_count(ch.FRAMES.key) > 0:
             raise AnalysisError(
                 f"{recording}: already has camera frames (one camera per recording)"
             )

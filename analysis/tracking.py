@@ -1012,7 +1012,8 @@ class Tracker:
     ) -> None:
         self.calibration = calibration
         self.camera = calibration.camera
-        blur = calibration.wall_fit["blur_px"] if calibration.wall_fit else 1.0
+        fitted = calibration.wall_fit.get("blur_px") if calibration.wall_fit else None
+        blur = float(fitted) if fitted is not None else 1.0
         self.background = prepare_background(background, self.camera, blur_px=blur)
         self.rod_diameter_m = rod_diameter_m
         self.min_contrast = min_contrast

@@ -874,7 +874,7 @@ def radiance(scene: Scene, centreline_m: np.ndarray | None, rod_diameter_m: floa
     out = np.empty((cam.height_px, cam.width_px))
     ss_v = optics.supersample
     ss_u = max(optics.supersample // 2, 1)
-    _render(
+    _render(  # type: ignore[call-arg]
         cam.width_px,
         cam.height_px,
         ss_v,
@@ -934,7 +934,7 @@ def render(
 ) -> np.ndarray:
     """One camera frame, uint8 (H, W): lens blur, defocus, noise and saturation applied."""
     optics = scene.optics
-    image = radiance(scene, centreline_m, rod_diameter_m).astype(np.float32)
+    image: np.ndarray = radiance(scene, centreline_m, rod_diameter_m).astype(np.float32)
     if optics.defocus_px > 0:
         image = cv2.filter2D(image, -1, _pillbox(optics.defocus_px), borderType=cv2.BORDER_REFLECT)
     if optics.blur_px > 0:
@@ -964,7 +964,7 @@ def true_silhouette(
 
     def hits(col: float, rows: np.ndarray) -> np.ndarray:
         out = np.zeros(rows.size, dtype=np.int64)
-        _column_hits(
+        _column_hits(  # type: ignore[call-arg]
             col,
             rows,
             *common,
@@ -990,7 +990,7 @@ def true_silhouette(
             continue
         edges = np.flatnonzero(np.diff(hit))
         starts = [0] if hit[0] else []
-        starts += [e + 1 for e in edges if hit[e + 1]]
+        starts += [int(e) + 1 for e in edges if hit[e + 1]]
         best = max(starts, key=lambda s0: int(np.argmin(np.append(hit[s0:], 0))))
         end = best + int(np.argmin(np.append(hit[best:], 0))) - 1
         lo = _bisect(hits, col, rows[best - 1], rows[best]) if best > 0 else rows[0]
