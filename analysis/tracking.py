@@ -82,7 +82,7 @@ class Calibration:
     """"injector_edge" (found in the image) or "nominal" (taken from the nominal camera)."""
     walls: str = "edges"
     """"optics" (the glass's optics fitted, `analysis.wallfit`) or "edges" (steepest steps)."""
-    wall_fit: dict[str, float] | None = None
+    wall_fit: dict[str, float | None] | None = None
     """The fitted optics (`analysis.wallfit.WallFit` as a dict) when walls == "optics"."""
 
     def to_dict(self) -> dict[str, Any]:
@@ -369,6 +369,12 @@ def _fit_optics(
         return None
     if not 0.75 < fit.inner_radius_px / half_px < 1.33:
         return None
+    # The interior's transmission falls to 0 at the wall: the darkest rows of the
+    # blurred profile lie up to 2 px inside the fitted wall, never outside it. A
+    # picture without that dip (idealised glass bands) is not this model's.
+    dip = fit.dip_radius_px
+    if dip is None or not dip - 0.5 <= fit.inner_radius_px <= dip + 2.0:
+        return None
     return fit
 
 
@@ -623,28 +629,44 @@ def _track_columns(
             s[i] = 0.25 * a[i - 1] + 0.5 * a[i] + 0.25 * a[i + 1]
             g[i - 1] = 0.5 * (s[i] - s[i - 2])
         g[hi - 1] = 0.5 * (s[hi] - s[hi - 2])
+        g_min = 0.4 * min_contrast  # weaker extremes are noise, not edges
         for i in range(lo + 1, hi):
             gi = g[i]
-            if gi > 0.0:
+            if gi > g_min:
                 if gi >= g[i - 1] and gi > g[i + 1] and n_up < ups.size:
                     ups[n_up] = i
                     n_up += 1
-            elif gi < 0.0 and gi <= g[i - 1] and gi < g[i + 1] and n_down < downs.size:
+            elif gi < -g_min and gi <= g[i - 1] and gi < g[i + 1] and n_down < downs.size:
                 downs[n_down] = i
                 n_down += 1
+        # An edge hidden in bridged (unusable) rows: the run's ends are candidates.
+        for i in range(lo + 1, hi):
+            if good[i] != good[i - 1]:
+                if g[i] > 0.0 and n_up < ups.size:
+                    ups[n_up] = i
+                    n_up += 1
+                elif g[i] < 0.0 and n_down < downs.size:
+                    downs[n_down] = i
+                    n_down += 1
         best = 0.0
         bt = -1
         bb = -1
+        other_width = False
         for p in range(n_up):
             t = ups[p]
             for q in range(n_down):
                 d = downs[q] - t
-                if min_width - 1.0 <= d <= max_width + 1.0 and g[t] - g[downs[q]] > best:
-                    best = g[t] - g[downs[q]]
-                    bt = t
-                    bb = downs[q]
+                if d < 2:
+                    continue
+                if min_width - 1.0 <= d <= max_width + 1.0:
+                    if g[t] - g[downs[q]] > best:
+                        best = g[t] - g[downs[q]]
+                        bt = t
+                        bb = downs[q]
+                else:
+                    other_width = True
         if bt < 0:
-            status[j] = 1
+            status[j] = 2 if other_width else 1  # an object of another width, or none
             continue
         peak = s[bt]
         for i in range(bt, bb + 1):
@@ -686,8 +708,10 @@ def _track_columns(
                 break
         top_edge[j] = top
         bottom_edge[j] = bottom
-        step_top[j] = in_t - out_t
-        step_bottom[j] = in_b - out_b
+        # An outside level below 0 is the far wall's darkening behind a front-lit rod
+        # (reversed contrast): such an edge counts as weak.
+        step_top[j] = in_t - out_t if out_t > -0.05 else 0.0
+        step_bottom[j] = in_b - out_b if out_b > -0.05 else 0.0
         status[j] = 3 if other else 0
 
 
@@ -805,8 +829,8 @@ def _centre_kernel(
         a = j - 1 if j > 0 and ok[j - 1] else j
         b = j + 1 if j < n - 1 and ok[j + 1] else j
         slope = 0.0
-        if b > a:
-            slope = (centre[b] - centre[a]) / (b - a)
+        if b > a:  # from the edges' midpoints (centre[] is being overwritten)
+            slope = 0.5 * (top[b] + bottom[b] - top[a] - bottom[a]) / (b - a)
         stretch = math.sqrt(1.0 + slope * slope)
         weak_top = not (step_top[j] >= 0.7 * step_bottom[j])
         weak_bottom = not (step_bottom[j] >= 0.7 * step_top[j])
@@ -830,14 +854,16 @@ def _centre_kernel(
                 c = bottom[j] - hw_sub
             else:
                 c = 0.5 * (top[j] + bottom[j])
+        lost = doubt[j] == 3 or (near_top and near_bottom)
+        lost = lost or (doubt[j] != 0 and not (use_top or use_bottom))
+        if lost and abs(width[j] - 2 * hw) < 0.5 and not (near_top and near_bottom):
+            # Both edges in doubt but a plausible width apart: their middle.
+            lost = False
+            c = 0.5 * (top[j] + bottom[j])
         centre[j] = c
         if use_top or use_bottom:
             width[j] = 2 * hw_sub
-        if (
-            doubt[j] == 3
-            or (near_top and near_bottom)
-            or (doubt[j] != 0 and not (use_top or use_bottom))
-        ):
+        if lost:
             status[j] = 5
 
 
@@ -986,7 +1012,8 @@ class Tracker:
     ) -> None:
         self.calibration = calibration
         self.camera = calibration.camera
-        blur = calibration.wall_fit["blur_px"] if calibration.wall_fit else 1.0
+        fitted = calibration.wall_fit.get("blur_px") if calibration.wall_fit else None
+        blur = float(fitted) if fitted is not None else 1.0
         self.background = prepare_background(background, self.camera, blur_px=blur)
         self.rod_diameter_m = rod_diameter_m
         self.min_contrast = min_contrast
