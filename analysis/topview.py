@@ -34,9 +34,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from analysis.errors import AnalysisError
-from analysis.onset import FOUND, NOT_REACHED, Onset
+from analysis.onset import Onset
 from analysis.tracking import TrackedProfile
 from sim.camera import CameraModel
+from sim.events import Status
 
 
 def branch_table(
@@ -113,14 +114,14 @@ def detect_top_view_onset(
     signal = np.array(closeness)
     if first.size == 0:
         return Onset(
-            status=NOT_REACHED,
+            status=Status.NOT_REACHED,
             reason=f"theta never stayed within {tolerance_rad} rad of pi for "
             f"{persistence_frames} frames (top view, refraction branch)",
             signal=signal,
         )
     i = int(first[0])
     return Onset(
-        status=FOUND,
+        status=Status.FOUND,
         reason="top view: the rod's offset and width reached those of theta = pi",
         t_ns=int(times[i]),
         frame_index=i,
