@@ -699,6 +699,7 @@ class LiveTwin:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._frames_missed = 0
+        self._force_served_ns = -(1 << 62)  # the latest load-cell sample served
         self._last_read_real = -math.inf  # when a device last asked (time.monotonic)
         self._worst_lag_s = 0.0  # since the last check
         self._reported_lag_s = 0.0  # the lag last reported (0: not lagging)
@@ -855,11 +856,18 @@ class LiveTwin:
         return core
 
     def wait_caught_up(self, t_ns: int, timeout_s: float) -> bool:
-        """Block until the engine has reached rig time t (True) or `timeout_s` real
-        seconds have passed or the engine stopped (False)."""
+        """Block until the engine has reached rig time t and the load cell has been
+        served its samples up to there (True), or `timeout_s` real seconds have passed
+        or the engine stopped (False)."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
-            while self.core is not None and self.core.t_ns < t_ns:
+            while self.core is not None and (
+                self.core.t_ns < t_ns
+                or (  # a streaming load cell not yet served up to t
+                    self._force_served_ns < t_ns - GRID_NS
+                    and time.monotonic() - self._last_read_real < 0.5
+                )
+            ):
                 if self.error is not None or self._stop.is_set():
                     return False
                 remaining = deadline - time.monotonic()
@@ -877,7 +885,9 @@ class LiveTwin:
 
     def force_n(self, t_ns: int, injected_length_m: float) -> float:
         with self._cond:
-            return self._wait_for(t_ns).force_at(t_ns)
+            p = self._wait_for(t_ns).force_at(t_ns)
+            self._force_served_ns = max(self._force_served_ns, t_ns)
+            return p
 
     def frame(self, t_ns: int, injected_length_m: float) -> np.ndarray | None:
         if self.renderer is None:

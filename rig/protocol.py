@@ -276,11 +276,13 @@ class ProtocolRun:
         recording closes, so a late stream is recorded in full, not cut."""
         assert self.acq is not None
         t_end = self.clock.now_ns()
-        deadline = time.monotonic() + timeout_s
         for source in self.devices.notice_sources:
             wait = getattr(source, "wait_caught_up", None)
             if wait is not None:
                 wait(t_end, timeout_s)
+        # then the last samples' way to the host (stamps of a late stream may fall short
+        # of t_end: the DAQ clock fit maps late arrivals; so a short bound)
+        deadline = time.monotonic() + 0.5
         while time.monotonic() < deadline and self.acq.fault is None:
             recent = self.acq.force_recent
             if recent and recent[-1][0] >= t_end - 10_000_000:

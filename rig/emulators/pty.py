@@ -25,6 +25,9 @@ class PtyPort:
         self._master, self._slave = os.openpty()
         tty.setraw(self._master)
         tty.setraw(self._slave)
+        # non-blocking, so that a write into a full pty (a host that stopped reading)
+        # never holds the lock that `unplug` needs: `write` waits in select instead
+        os.set_blocking(self._master, False)
         self.device_path = os.ttyname(self._slave)
         self._lock = threading.Lock()
         self.unplugged = False
