@@ -10,7 +10,7 @@ import pytest
 
 from sim.errors import ConfigError
 from sim.study import ResultsTable, load_spec, run_study
-from sim.study.runner import dask_client
+from sim.study.runner import dask_client, longest_first, planned_cost
 
 SPEC = """
 name = "tiny"
@@ -72,6 +72,22 @@ def test_killed_study_resumes_without_recomputing(tmp_path):
     assert len(rows) == 3
     assert len({r["key"] for r in rows}) == 3
     assert rows[: len(done)] == done  # the killed study's rows are kept, not recomputed
+
+
+def test_longest_case_starts_first(tmp_path):
+    # the spec lists the wide pipe (short run) first; one worker runs the cases in
+    # the order it starts them, which the table records
+    path = _spec(tmp_path, "[33.6e-3, 21.7e-3]")
+    spec = load_spec(path)
+    wide, narrow = spec.expand()
+    assert planned_cost(narrow) > 1.2 * planned_cost(wide)
+    assert longest_first([wide, narrow]) == [narrow, wide]
+    for schedule, first in (("longest-first", narrow), ("spec", wide)):
+        out = tmp_path / f"{schedule}.results.csv"
+        rows = run_study(spec, out, workers=1, progress=False, schedule=schedule).rows()
+        assert [r["key"] for r in rows][0] == first.key
+    with pytest.raises(ConfigError, match="schedule = 'random'"):
+        run_study(spec, tmp_path / "x.csv", workers=1, progress=False, schedule="random")
 
 
 def test_unreachable_scheduler_is_a_one_line_error():

@@ -7,6 +7,7 @@ workers return a results row, the client appends it to the table as it arrives.
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,6 +16,36 @@ from typing import Any
 from sim.errors import ConfigError, LockupError
 from sim.study.results import ResultsTable
 from sim.study.spec import StudyCase, StudySpec
+
+
+def planned_cost(sc: StudyCase) -> float:
+    """The case's expected work in element-steps, for scheduling: injected to the
+    finite column's l_h ("helical") or Eq. 9's l_l ("lockup"), the active length
+    growing as l, so l^2 / (2 l0 v dt). Only its order matters; a case whose cost
+    cannot be estimated counts as infinite (it starts first)."""
+    from sim.column import onset_delay
+    from sim.engine.run import explicit_part
+    from sim.engine.stability import choose_dt
+    from sim.theory import predict
+
+    case = sc.case
+    try:
+        th = predict(case)
+        delay = onset_delay(th["xi_dr"], th["mu"], injector=case.numerics.injector)
+        length = th["l_h"] * delay if sc.stop == "helical" else max(th["l_l"], th["l_h"] * delay)
+        length = min(length, case.injection.target_length_m)
+        dt = choose_dt(explicit_part(case))
+        cost = length**2 / (2 * case.numerics.element_length_m * case.injection.speed_m_s * dt)
+    except Exception:  # noqa: BLE001 - scheduling only: the run reports the problem
+        return math.inf
+    return cost if math.isfinite(cost) else math.inf
+
+
+def longest_first(cases: list[StudyCase]) -> list[StudyCase]:
+    """`cases` by decreasing planned cost (ties in their given order): on a few
+    workers the long cases start first and the short ones fill the gaps (longest
+    processing time first), instead of a long case starting last."""
+    return sorted(cases, key=lambda c: -planned_cost(c))
 
 
 def run_case(sc: StudyCase) -> dict[str, Any]:
@@ -143,8 +174,12 @@ def run_study(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: bool = True,
+    schedule: str = "longest-first",
 ) -> ResultsTable:
     """Run every case of `spec` not already in the results table; return the table.
+
+    `schedule`: "longest-first" (default: by `planned_cost`, as Dask priorities)
+    or "spec" (the spec's order, the reference of benchmarks/bench_field_speed.py).
 
     The table is `out`, or `<spec name>.results.csv` next to the spec file (in
     the current directory for a built-in spec).
@@ -152,14 +187,23 @@ def run_study(
     from distributed import as_completed
     from tqdm import tqdm
 
+    if schedule not in ("longest-first", "spec"):
+        raise ConfigError(f"schedule = {schedule!r}: allowed 'longest-first' or 'spec'")
+
     table = ResultsTable(out or default_results_path(spec))
     cases = spec.expand()
     done = table.keys()
     todo = [c for c in cases if c.key not in done]
     if not todo:
         return table
+    todo = longest_first(todo) if schedule == "longest-first" else todo
     with dask_client(scheduler, workers) as client:
-        futures = [client.submit(run_case, c, key=f"{spec.name}-{c.key}", pure=False) for c in todo]
+        futures = [
+            client.submit(
+                run_case, c, key=f"{spec.name}-{c.key}", pure=False, priority=len(todo) - i
+            )
+            for i, c in enumerate(todo)
+        ]
         bar = tqdm(
             total=len(cases),
             initial=len(cases) - len(todo),
