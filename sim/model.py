@@ -459,6 +459,13 @@ class Numerics(Section):
         lo=1,
         hi=1e4,
     )
+    axial_stiffness_scale: float = num(
+        1.0,
+        "factor on the rod's axial stiffness EA (< 1 lifts the axial-wave step limit, which "
+        "binds for slender rods; bending, shear and weight unchanged)",
+        lo=0.01,
+        hi=1,
+    )
     max_strain: float = num(
         0.5, "blow-up bound on any stretch or shear strain", lo=0, hi=10, lo_open=True
     )

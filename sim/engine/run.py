@@ -270,6 +270,8 @@ class Injection:
         _check_size(case, n, self.max_time)
         check_budget(case, self.dt, n, self.max_time)  # memory and run time, before allocating
         props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
+        if num.axial_stiffness_scale != 1.0:  # EA alone (the axial-wave step limit)
+            props = props._replace(shear_k=props.shear_k * [1, 1, num.axial_stiffness_scale])
         p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
         self.params = p
         self.z_inj = p.z_inj
@@ -535,6 +537,7 @@ class Injection:
             "imperfection_decay_s": num.imperfection_decay_s,
             "material_damping_s": num.material_damping_s,
             "rotary_inertia_scale": num.rotary_inertia_scale,
+            "axial_stiffness_scale": num.axial_stiffness_scale,
             "steps": st.it,
             "element_steps": self.element_steps,
             "wall_time_s": wall,
