@@ -4,12 +4,20 @@ without the levers, measured in the same run, with their events.
 1. Where the time goes: for each case the step, which stability limit binds
    (axial wave, shear-rotation, wall contact), the steps, the active elements
    at the end and the ns per element-step.
-2. The time-step lever, `numerics.axial_stiffness_scale` (EA alone softened,
-   which lifts the axial-wave limit that binds for slender rods): each case is
-   run with the reference (scale 1, today's engine) and the lever, alternating,
+2. The time-step levers, `numerics.axial_stiffness_scale` (EA alone softened,
+   which lifts the axial-wave limit that binds for slender rods) and
+   `numerics.rotary_inertia_scale` (the shear-rotation limit, which binds as much
+   for the thinnest rods): each case is run with the reference (today's engine,
+   both 1) and the levers (`--set`), alternating,
    `--repeats` times; best-of CPU and wall times, their ratio, and l_h, P_h,
    l_l of both with the relative change (flagged beyond 2 %).
-3. Scheduling across Dask workers: the makespan on `--workers` workers of the
+3. With `--profile xi_dr:xi_r:length`: that case injected to `length` m,
+   then the same 4000 steps from that state, repeated and alternating, with the
+   full step and without one part at a time (rod-rod contact, the
+   imperfection, the wall's contact and friction): ns per active element-step
+   of each, so the difference is that part's cost (timing only: without a part
+   the physics differ), and how often the self-contact list was rebuilt.
+4. Scheduling across Dask workers: the makespan on `--workers` workers of the
    spec's order against longest-first (`sim.study.runner.longest_first`), from
    per-case times: a results table (`--results fig8.results.csv`, its
    wall_time_s) or else the planned element-steps of the whole spec.
@@ -17,7 +25,7 @@ without the levers, measured in the same run, with their events.
 The machine is shared: the load average is printed; compare ratios, not times.
 
 Run: .venv/bin/python benchmarks/bench_field_speed.py [--cases 0.01:0.03,0.003:0.03]
-     [--scale 0.1] [--repeats 2] [--results fig8.results.csv]
+     [--set numerics.axial_stiffness_scale=0.1 ...] [--repeats 2] [--results fig8.results.csv]
 """
 
 from __future__ import annotations
@@ -30,8 +38,9 @@ import time
 from typing import Any
 
 from sim.engine import simulate
-from sim.engine.run import explicit_part
+from sim.engine.run import Injection, explicit_part
 from sim.engine.stability import choose_dt, step_limit
+from sim.errors import SimulationError
 from sim.events import P_H_HALF_WINDOW_M
 from sim.study.runner import longest_first, planned_cost
 from sim.study.spec import StudyCase, builtin_specs, load_spec
@@ -55,18 +64,23 @@ def binding_limit(sc: StudyCase) -> str:
     return ", ".join(f"{k} {w * w / total:.0%}" for k, w in modes.items())
 
 
-def run_once(sc: StudyCase, scale: float) -> dict[str, Any]:
-    case = sc.case.with_overrides({"numerics.axial_stiffness_scale": scale})
+def run_once(sc: StudyCase, overrides: dict[str, float]) -> dict[str, Any]:
+    case = sc.case.with_overrides(overrides)
     stop = P_H_HALF_WINDOW_M if sc.stop == "helical" else None
     c0, t0 = time.process_time(), time.perf_counter()
-    res = simulate(case, stop_after_helical_m=stop)
+    try:
+        res = simulate(case, stop_after_helical_m=stop)
+    except SimulationError as exc:  # a blow-up is a result too: printed, compared
+        return {"error": str(exc).split(":")[0], "cpu": time.process_time() - c0,
+                "wall": time.perf_counter() - t0}  # fmt: skip
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     md = res.metadata
     ev = {k: getattr(res.events, k) for k in EVENTS}
     return {
         "cpu": cpu, "wall": wall, "dt": choose_dt(explicit_part(case)), "steps": md["steps"],
         "element_steps": md["element_steps"], "ns": cpu * 1e9 / max(1, md["element_steps"]),
-        "l_end": float(res.injected_length_m.max()) if len(res.injected_length_m) else math.nan, **ev,
+        "l_end": float(res.injected_length_m.max()) if len(res.injected_length_m) else math.nan,
+        "error": None, **ev,
     }  # fmt: skip
 
 
@@ -101,33 +115,93 @@ def schedule_part(results: str | None, workers: int) -> None:
           f" lower bound {bound:.4g}")  # fmt: skip
 
 
+PROFILE_STEPS = 4000
+PARTS: dict[str, dict[str, Any]] = {
+    "full step": {},
+    "without rod-rod contact": {"self_on": False},
+    "without the imperfection": {"imp_force": 0.0},
+    "without wall contact and friction": {"wall_on": False},
+}
+
+
+def profile_part(spec: str, repeats: int) -> None:
+    import copy
+
+    xi_dr, xi_r, length = (float(s) for s in spec.split(":"))
+    sc = fig8_case(xi_dr, xi_r)
+    inj = Injection(sc.case)
+    c0 = time.process_time()
+    inj.run(length / sc.case.injection.speed_m_s)
+    st = inj.stepper
+    cpu = time.process_time() - c0
+    print(f"\nprofile: xi_dr = {xi_dr:g}, xi_r = {xi_r:g} to l = {inj.length:.3f} m: {st.it} steps, "
+          f"{inj.element_steps:.3g} element-steps, {cpu:.1f} s CPU (compile included if cold), "
+          f"{st.counters.n_builds[0]} self-contact list builds (one per "
+          f"{st.it / max(1, st.counters.n_builds[0]):.0f} steps)")  # fmt: skip
+    best: dict[str, float] = {}
+    for _ in range(repeats):
+        for name, change in PARTS.items():
+            s = copy.deepcopy(st)
+            s.set(**change)
+            m = s.props.n_elements - s.i0
+            c = time.process_time()
+            s.advance(s.it + PROFILE_STEPS)
+            ns = (time.process_time() - c) / (PROFILE_STEPS * m) * 1e9
+            best[name] = min(best.get(name, math.inf), ns)
+    full = best["full step"]
+    print(f"  {m} active elements; best of {repeats}, ns per active element-step:")
+    for name, ns in best.items():
+        part = (
+            ""
+            if name == "full step"
+            else f"  (that part: {full - ns:+.1f} ns, {(full - ns) / full:.0%})"
+        )
+        print(f"    {name:<34} {ns:5.1f}{part}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default="0.01:0.01,0.01:0.03,0.01:0.068", help="xi_dr:xi_r,...")
-    ap.add_argument("--scale", type=float, default=0.1, help="numerics.axial_stiffness_scale")
+    ap.add_argument(
+        "--cases", default="0.01:0.01,0.01:0.03,0.01:0.068", help="xi_dr:xi_r,... ('' none)"
+    )
+    ap.add_argument(
+        "--set", action="append", default=[], help="a lever, key=value (default: "
+        "numerics.axial_stiffness_scale=0.1)",
+    )  # fmt: skip
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--results", help="a fig8 results table, for the schedule part")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--profile", help="xi_dr:xi_r:length, e.g. 0.002:0.03:2.0")
     args = ap.parse_args()
+    levers = {k: float(v) for k, v in (s.split("=", 1) for s in args.set)}
+    levers = levers or {"numerics.axial_stiffness_scale": 0.1}
+    print(f"levers: {levers}")
     print(f"load average at start: {os.getloadavg()[0]:.1f} (2 cores)")
-    for item in args.cases.split(","):
+    for item in filter(None, args.cases.split(",")):
         xi_dr, xi_r = (float(s) for s in item.split(":"))
         sc = fig8_case(xi_dr, xi_r)
         print(f"\nFig. 8 case xi_dr = {xi_dr:g}, xi_r = {xi_r:g}: {sc.case.numerics.element_length_m * 1e3:.3f} mm "
               f"elements, v = {sc.case.injection.speed_m_s:.3g} m/s; omega^2 of the step limit: "
               f"{binding_limit(sc)}")  # fmt: skip
-        runs: dict[float, list[dict[str, Any]]] = {1.0: [], args.scale: []}
+        runs: dict[str, list[dict[str, Any]]] = {"reference": [], "levers": []}
         for _ in range(args.repeats):
-            for scale in runs:  # alternating: the reference, then the lever
-                runs[scale].append(run_once(sc, scale))
-        ref, new = runs[1.0], runs[args.scale]
-        for scale, rs in runs.items():
+            for name, ov in (("reference", {}), ("levers", levers)):  # alternating
+                runs[name].append(run_once(sc, ov))
+        ref, new = runs["reference"], runs["levers"]
+        for name, rs in runs.items():
             r = rs[0]
-            print(f"  scale {scale:<5g} dt {r['dt']:.3g} s, {r['steps']} steps, "
+            if r["error"]:
+                print(f"  {name:<9} {r['error']} after {r['cpu']:.1f} s CPU")
+                continue
+            print(f"  {name:<9} dt {r['dt']:.3g} s, {r['steps']} steps, "
                   f"{r['element_steps']:.3g} element-steps to l = {r['l_end']:.3f} m "
                   f"({r['l_end'] / sc.case.numerics.element_length_m:.0f} active elements); best CPU "
                   f"{min(x['cpu'] for x in rs):.2f} s, wall {min(x['wall'] for x in rs):.2f} s, "
                   f"{min(x['ns'] for x in rs):.1f} ns/element-step; {fmt_events(r)}")  # fmt: skip
+        if ref[0]["error"] or new[0]["error"]:
+            same = bool(ref[0]["error"]) == bool(new[0]["error"])
+            print(f"  {'both fail' if same else 'RESULT CHANGED: one of them fails'}")
+            continue
         cpu_ratio = min(x["cpu"] for x in ref) / min(x["cpu"] for x in new)
         wall_ratio = min(x["wall"] for x in ref) / min(x["wall"] for x in new)
         changes = []
@@ -141,6 +215,8 @@ def main() -> None:
         print(
             f"  speed-up CPU {cpu_ratio:.2f}x, wall {wall_ratio:.2f}x; change: {', '.join(changes)}"
         )
+    if args.profile:
+        profile_part(args.profile, max(3, args.repeats))
     schedule_part(args.results, args.workers)
     print(f"\nload average at end: {os.getloadavg()[0]:.1f}")
 
