@@ -461,8 +461,9 @@ class Numerics(Section):
     )
     axial_stiffness_scale: float = num(
         1.0,
-        "factor on the rod's axial stiffness EA (< 1 lifts the axial-wave step limit, which "
-        "binds for slender rods; bending, shear and weight unchanged)",
+        "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit); "
+        "a measurement knob, not a safe speed-up: at 0.1 it moved Fig. 8's l_h by +12 to +27 % "
+        "(README, speed of the studies)",
         lo=0.01,
         hi=1,
     )
