@@ -459,6 +459,14 @@ class Numerics(Section):
         lo=1,
         hi=1e4,
     )
+    axial_stiffness_scale: float = num(
+        1.0,
+        "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit); "
+        "a measurement knob, not a safe speed-up: at 0.1 it moved Fig. 8's l_h by +12 to +27 % "
+        "(README, speed of the studies)",
+        lo=0.01,
+        hi=1,
+    )
     max_strain: float = num(
         0.5, "blow-up bound on any stretch or shear strain", lo=0, hi=10, lo_open=True
     )
