@@ -481,6 +481,20 @@ class Numerics(Section):
     imperfection_decay_s: float = num(
         1.0, "e-folding time of the perturbation", lo=0, hi=1e6, lo_open=True
     )
+    imperfection_curvature_1_m: float = num(
+        0.0,
+        "rms of a seeded, stress-free random natural curvature (manufacturing imperfection; "
+        "0: none)",
+        lo=0,
+        hi=1e3,
+    )
+    imperfection_correlation_m: float = num(
+        0.05,
+        "correlation length of that curvature (Gaussian correlation exp(-s^2 / 2 l^2))",
+        lo=0,
+        hi=1e3,
+        lo_open=True,
+    )
     snapshot_rate_hz: float = num(
         FRAME_RATE_HZ, "rate of centreline snapshots", lo=0, hi=1e4, lo_open=True
     )

@@ -27,7 +27,11 @@ Set-up (paper sections 4.1-4.2):
   gets a lateral (y) force uniform in +-`numerics.imperfection` w l0
   sqrt(free nodes) (on average, the impulse variance of that force on every
   node every step), decaying as exp(-t / tau), from a splitmix64 stream seeded
-  with `numerics.seed` (same seed and parameters, same result).
+  with `numerics.seed` (same seed and parameters, same result);
+* the manufacturing imperfection as geometry: a seeded random natural
+  curvature of rms `numerics.imperfection_curvature_1_m` and correlation length
+  `numerics.imperfection_correlation_m` (`state.imperfection_curvature`; 0, the
+  default, leaves the rod straight).
 """
 
 from __future__ import annotations
@@ -269,7 +273,15 @@ class Injection:
         n_out = math.ceil(self.max_time * num.force_rate_hz) + 4
         _check_size(case, n, self.max_time)
         check_budget(case, self.dt, n, self.max_time)  # memory and run time, before allocating
-        props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
+        props: RodProps = rod_props(
+            rod,
+            n,
+            el,
+            num.rotary_inertia_scale,
+            imperfection_rms_1_m=num.imperfection_curvature_1_m,
+            imperfection_correlation_m=num.imperfection_correlation_m,
+            seed=num.seed,
+        )
         p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
         self.params = p
         self.z_inj = p.z_inj
@@ -533,6 +545,8 @@ class Injection:
             "seed": num.seed,
             "imperfection_force_n": p.imp_force,
             "imperfection_decay_s": num.imperfection_decay_s,
+            "imperfection_curvature_1_m": num.imperfection_curvature_1_m,
+            "imperfection_correlation_m": num.imperfection_correlation_m,
             "material_damping_s": num.material_damping_s,
             "rotary_inertia_scale": num.rotary_inertia_scale,
             "steps": st.it,

@@ -58,13 +58,57 @@ def make_params(base: Params | None = None, **changes: Any) -> Params:
     return Params(*(_PARAM_TYPES[f](getattr(merged, f)) for f in Params._fields))
 
 
+IMPERFECTION_STREAM = 0x1A9E_C0DE
+"""Mixed with the seed for the imperfection's curvature field (a stream apart from
+the kernel's lateral kicks)."""
+
+
+def imperfection_curvature(
+    n_points: int, spacing_m: float, rms_1_m: float, correlation_m: float, seed: int
+) -> np.ndarray:
+    """A seeded random natural curvature (2, n_points) in the two bending directions
+    (d1, d2) at the Voronoi points, point n_points - 1 nearest the tip.
+
+    Each component is stationary Gaussian noise of standard deviation
+    rms_1_m / sqrt(2) (so the curvature magnitude has rms `rms_1_m`) with the
+    correlation exp(-s^2 / (2 correlation_m^2)): white noise on the points, padded
+    by 4 correlation lengths each side, convolved with a Gaussian of standard
+    deviation correlation_m / sqrt(2) normalised to unit energy. The noise is laid
+    out from the tip back, so a longer rod gets the same field near its tip; the
+    same seed gives the same field."""
+    out = np.zeros((2, n_points))
+    if rms_1_m == 0.0 or n_points == 0:
+        return out
+    half = max(1, math.ceil(4 * correlation_m / spacing_m))
+    s = spacing_m * np.arange(-half, half + 1)
+    kernel = np.exp(-(s**2) / correlation_m**2)  # Gaussian of sd correlation_m / sqrt(2)
+    kernel /= math.sqrt(float(np.sum(kernel**2)))
+    sigma = rms_1_m / math.sqrt(2)
+    for c in range(2):
+        noise = np.random.default_rng([int(seed), IMPERFECTION_STREAM, c]).standard_normal(
+            n_points + 2 * half
+        )
+        out[c] = sigma * np.convolve(noise, kernel, mode="valid")[::-1]
+    return out
+
+
 def rod_props(
-    rod: Rod, n_elements: int, element_length_m: float, rotary_inertia_scale: float = 1.0
+    rod: Rod,
+    n_elements: int,
+    element_length_m: float,
+    rotary_inertia_scale: float = 1.0,
+    *,
+    imperfection_rms_1_m: float = 0.0,
+    imperfection_correlation_m: float = 0.05,
+    seed: int = 0,
 ) -> RodProps:
     """A uniform rod of `n_elements` elements of `element_length_m` each.
 
     `rotary_inertia_scale` multiplies the cross-sections' moments of inertia
-    (``numerics.rotary_inertia_scale``; 1 is the physical rod)."""
+    (``numerics.rotary_inertia_scale``; 1 is the physical rod). A non-zero
+    `imperfection_rms_1_m` adds `imperfection_curvature` (seeded with `seed`) to
+    the natural curvature: the rod's stress-free shape is randomly wavy
+    (``numerics.imperfection_curvature_1_m``, ``imperfection_correlation_m``)."""
     if n_elements < 2:
         raise ValueError(f"n_elements = {n_elements}: allowed range [2, inf)")
     n = n_elements
@@ -78,6 +122,10 @@ def rod_props(
     kappa0 = np.zeros((3, n - 1))
     kappa0[0] = -kn * math.sin(phi)
     kappa0[1] = kn * math.cos(phi)
+    if imperfection_rms_1_m != 0.0:
+        kappa0[:2] += imperfection_curvature(
+            n - 1, element_length_m, imperfection_rms_1_m, imperfection_correlation_m, seed
+        )
     rho = rod.density_kg_m3 * rotary_inertia_scale
     inertia = np.empty((3, n))
     inertia[0] = rho * rod.second_moment_m4 * l0
