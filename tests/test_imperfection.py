@@ -65,3 +65,29 @@ def test_the_case_validates_the_parameters():
         DEFAULT.with_overrides({"numerics.imperfection_curvature_1_m": -1.0})
     with pytest.raises(ConfigError):
         DEFAULT.with_overrides({"numerics.imperfection_correlation_m": 0.0})
+
+
+def _short(case):
+    from sim.engine import simulate
+
+    return simulate(case, stop=lambda _t, length: length > 0.3)
+
+
+def test_zero_amplitude_runs_bit_identical_and_a_wavy_rod_differs():
+    base = _short(DEFAULT)
+    zero = _short(DEFAULT.with_overrides({"numerics.imperfection_correlation_m": 0.3}))
+    assert np.array_equal(base.force_n, zero.force_n)
+    assert np.array_equal(base.centreline_m, zero.centreline_m)
+    wavy = _short(DEFAULT.with_overrides({"numerics.imperfection_curvature_1_m": 2.0}))
+    assert wavy.metadata["imperfection_curvature_1_m"] == 2.0
+    n = min(base.centreline_m.shape[0], wavy.centreline_m.shape[0])
+    assert not np.array_equal(base.centreline_m[:n], wavy.centreline_m[:n])
+
+
+def test_first_touch_is_recorded_and_not_after_the_held_initiation():
+    from sim.engine import simulate
+
+    r = simulate(DEFAULT, stop_after_helical_m=0.0)
+    first, held = r.metadata["l_top_first_m"], r.events.l_h_m
+    assert first is not None and held is not None
+    assert first <= held

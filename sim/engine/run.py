@@ -307,6 +307,7 @@ class Injection:
         self.contact_info: tuple[float, int, int] | None = None
         self.l_tip: float | None = None
         self.top_checks = 0
+        self.l_top_first: float | None = None  # the first candidate's length: first touch
         self.element_steps = 0
         self.phases: list[tuple[int, float]] = []  # (first force sample, speed)
         self.inject_samples = 0  # force samples taken at positive speed, from the start
@@ -438,6 +439,8 @@ class Injection:
         el = self.case.numerics.element_length_m
         i0 = st.i0
         cnt = st.counters
+        if self.l_top_first is None and cnt.it_top[0] >= 0:
+            self.l_top_first = float(cnt.top_length[0])  # first touch, held or not
         if self.t_h is None and cnt.it_top[0] >= 0:
             # a candidate: confirmed once a free node is still at the top at
             # TOP_PERSIST_CHECKS checks in a row (a hop across a small gap is not
@@ -555,6 +558,7 @@ class Injection:
             "ns_per_element_step": wall * 1e9 / max(1, self.element_steps),
             "P_h_window_coverage": coverage,
             "P_h_before_n": p_before,
+            "l_top_first_m": self.l_top_first,
             "helical_criterion": f"free node above z = {num.top_height_fraction:g} dr",
             "tip_stop_criterion": "tip advanced < 5 % of the last 3 cm injected",
             "speed_phases": [{"first_sample": k0, "speed_m_s": v} for k0, v in self.phases],

@@ -22,7 +22,7 @@ COLUMNS = (
     "l_h_column_m", "l_h_ratio", "l_h_column_ratio", "P_h_ratio", "l_l_ratio",
     "l_h_bar", "l_h_bar_eq21", "P_h_bar", "l_l_bar",
     "stop_reason", "max_penetration_over_dr", "n_elements", "dt_s", "wall_time_s",
-    "version", "error",
+    "version", "error", "P_h_before_n", "l_top_first_m",
 )  # fmt: skip
 
 

@@ -86,6 +86,8 @@ def _run_case(sc: StudyCase) -> dict[str, Any]:
         stop_reason=ev.stop_reason,
         max_penetration_over_dr=result.metadata.get("max_penetration_over_dr"),
         n_elements=result.metadata.get("n_elements"), dt_s=result.metadata.get("dt_s"),
+        P_h_before_n=result.metadata.get("P_h_before_n"),
+        l_top_first_m=result.metadata.get("l_top_first_m"),
     )  # fmt: skip
     if ev.l_h_m is not None:
         row["l_h_ratio"] = ev.l_h_m / th["l_h"]
