@@ -1,6 +1,6 @@
 """The README's tables and figure for issue 16 (why the simulated rod buckles late),
 from the results of the `imperfection`, `imperfection-pipes`, `lh-attribution` and
-`lh-attribution-d21` studies (`lockup study NAME --out docs/data/NAME.csv`).
+`lh-attribution-d21` and `imperfection-pinned` studies (`lockup study NAME --out docs/data/NAME.csv`).
 
 Run: python docs/imperfection_study.py [DATA_DIR] [OUT.png]
      (default docs/data and docs/images/imperfection.png); prints the tables.
@@ -108,17 +108,35 @@ def main(argv: list[str]) -> int:
               f"{lam12:.3f} m); 0.70 m at {b:.2f} 1/m "
               f"({chord_deviation_mm(b, corr, lam12):.2f} mm)")  # fmt: skip
 
+    pinned = imperfection_table(rows(data / "imperfection-pinned.csv"))
+    if pinned:
+        print("\n## The same with the pinned injector (5 seeds)\n")
+        print("| correlation (m) | rms kappa (1/m) | l_h mean (m) | min-max (m) |")
+        print("|---|---|---|---|")
+        for corr, amp, mean, lo, hi in pinned:
+            print(f"| {corr:g} | {amp:g} | {mean:.3f} | {lo:.3f}-{hi:.3f} |")
+        a = amplitude_for(pinned, pinned[0][0], L_H_EXPERIMENT_M)
+        print(f"\npinned: l_h = 0.55 m at rms {a:.2f} 1/m (chord deviation "
+              f"{chord_deviation_mm(a, pinned[0][0], lam12):.2f} mm over lambda)")  # fmt: skip
+
     if pipes:
         print("\n## l_h across the paper's pipes (5 seeds), against Eq. 21\n")
-        print("| D mm | rms kappa (1/m) | l_h mean (m) | min-max | l_h / lambda | Eq. 21 | ratio |")
-        print("|---|---|---|---|---|---|---|")
+        print(
+            "| D mm | rms kappa (1/m) | l_h mean (m) | min-max | l_h / lambda | Eq. 21 | ratio "
+            "| P_h 2 cm (mN) | P_h 10 mm before (mN) | Eq. 3 (mN) |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|---|")
         gp = grouped(pipes, "pipe.inner_diameter_m", "numerics.imperfection_curvature_1_m")
         for (d, amp), group in sorted(gp.items()):
             lh = np.array([f(r, "l_h_m") for r in group])
             lam, eq21 = f(group[0], "lambda_m"), f(group[0], "l_h_bar_eq21")
             m = float(np.nanmean(lh))
+            ph = 1e3 * float(np.nanmean([f(r, "P_h_n") for r in group]))
+            pb = 1e3 * float(np.nanmean([f(r, "P_h_before_n") for r in group]))
+            p3 = 1e3 * f(group[0], "P_h_theory_n")
             print(f"| {d * 1e3:.1f} | {amp:g} | {m:.3f} | {np.nanmin(lh):.3f}-{np.nanmax(lh):.3f} "
-                  f"| {m / lam:.2f} | {eq21:.2f} | {m / lam / eq21:.2f} |")  # fmt: skip
+                  f"| {m / lam:.2f} | {eq21:.2f} | {m / lam / eq21:.2f} | {ph:.1f} | {pb:.1f} "
+                  f"| {p3:.1f} |")  # fmt: skip
 
     for name in ("lh-attribution", "lh-attribution-d21"):
         att = rows(data / f"{name}.csv")
@@ -151,11 +169,13 @@ def main(argv: list[str]) -> int:
                 print(f"| helical criterion: first touch (not held) | {first:.3f} | "
                       f"{(first - lh) * 1e3:+.1f} | {100 * (first / lh - 1):+.1f} | | | |")  # fmt: skip
 
-    figure(table, pipes, lam12, out)
+    figure(table, pinned, pipes, lam12, out)
     return 0
 
 
-def figure(table: list[tuple], pipes: list[dict[str, str]], lam12: float, out: Path) -> None:
+def figure(
+    table: list[tuple], pinned: list[tuple], pipes: list[dict[str, str]], lam12: float, out: Path
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -172,6 +192,19 @@ def figure(table: list[tuple], pipes: list[dict[str, str]], lam12: float, out: P
         hi = np.array([t[4] for t in pts])
         ax.errorbar(a, m, yerr=[m - lo, hi - m], marker=marker, capsize=3,
                     label=f"twin, correlation {corr * 1e3:.0f} mm (5 seeds: mean, range)")  # fmt: skip
+    if pinned:
+        a = np.array([t[1] for t in pinned])
+        m = np.array([t[2] for t in pinned])
+        ax.errorbar(a, m, yerr=[m - [t[3] for t in pinned], [t[4] for t in pinned] - m],
+                    marker="^", capsize=3, color="C2",
+                    label=f"pinned injector, correlation {pinned[0][0] * 1e3:.0f} mm")  # fmt: skip
+    ax.axvspan(
+        0,
+        1,
+        color="C2",
+        alpha=0.12,
+        label="plausible for a cast rod (< 2 mm off a chord of lambda)",
+    )
     ax.axhline(L_H_EXPERIMENT_M, color="k", ls="--", lw=1, label="experiment 0.55 m")
     ax.axhline(L_H_PAPER_SIM_M, color="grey", ls=":", lw=1.2, label="paper's simulation 0.70 m")
     ax.set_xlabel("rms natural-curvature imperfection (1/m)")
