@@ -138,6 +138,20 @@ def main(argv: list[str]) -> int:
                   f"| {m / lam:.2f} | {eq21:.2f} | {m / lam / eq21:.2f} | {ph:.1f} | {pb:.1f} "
                   f"| {p3:.1f} |")  # fmt: skip
 
+    pinned_pipes = rows(data / "pinned-pipes.csv")
+    if pinned_pipes:
+        print("\n## The pinned injector across the paper's pipes (3 seeds), no imperfection\n")
+        print("| D mm | l_h mean (m) | min-max | l_h / Eq. 7 | P_h 2 cm (mN) | P_h 10 mm before (mN) "
+              "| Eq. 3 (mN) |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|")
+        for (d,), group in sorted(grouped(pinned_pipes, "pipe.inner_diameter_m").items()):
+            lh = np.array([f(r, "l_h_m") for r in group])
+            ph = 1e3 * float(np.nanmean([f(r, "P_h_n") for r in group]))
+            pb = 1e3 * float(np.nanmean([f(r, "P_h_before_n") for r in group]))
+            print(f"| {d * 1e3:.1f} | {np.nanmean(lh):.3f} | {np.nanmin(lh):.3f}-{np.nanmax(lh):.3f} "
+                  f"| {np.nanmean(lh) / f(group[0], 'l_h_theory_m'):.2f} | {ph:.1f} | {pb:.1f} "
+                  f"| {1e3 * f(group[0], 'P_h_theory_n'):.1f} |")  # fmt: skip
+
     for name in ("lh-attribution", "lh-attribution-d21"):
         att = rows(data / f"{name}.csv")
         if not att:
@@ -169,12 +183,17 @@ def main(argv: list[str]) -> int:
                 print(f"| helical criterion: first touch (not held) | {first:.3f} | "
                       f"{(first - lh) * 1e3:+.1f} | {100 * (first / lh - 1):+.1f} | | | |")  # fmt: skip
 
-    figure(table, pinned, pipes, lam12, out)
+    figure(table, pinned, pipes, pinned_pipes, lam12, out)
     return 0
 
 
 def figure(
-    table: list[tuple], pinned: list[tuple], pipes: list[dict[str, str]], lam12: float, out: Path
+    table: list[tuple],
+    pinned: list[tuple],
+    pipes: list[dict[str, str]],
+    pinned_pipes: list[dict[str, str]],
+    lam12: float,
+    out: Path,
 ) -> None:
     import matplotlib
 
@@ -197,7 +216,7 @@ def figure(
         m = np.array([t[2] for t in pinned])
         ax.errorbar(a, m, yerr=[m - [t[3] for t in pinned], [t[4] for t in pinned] - m],
                     marker="^", capsize=3, color="C2",
-                    label=f"pinned injector, correlation {pinned[0][0] * 1e3:.0f} mm")  # fmt: skip
+                    label=f"pinned injector (rotary inertia x 4), correlation {pinned[0][0] * 1e3:.0f} mm")  # fmt: skip
     ax.axvspan(
         0,
         1,
@@ -228,6 +247,11 @@ def figure(
                 his.append(np.nanmax(lh) - np.nanmean(lh))
             bx.errorbar(xs, ms, yerr=[los, his], marker=marker, ls="none", capsize=3,
                         label=f"twin, rms {amp:g} 1/m")  # fmt: skip
+        if pinned_pipes:
+            gq = grouped(pinned_pipes, "pipe.inner_diameter_m")
+            xs = [f(g[0], "xi_dr") for _, g in sorted(gq.items())]
+            ms = [np.nanmean([f(r, "l_h_bar") for r in g]) for _, g in sorted(gq.items())]
+            bx.plot(xs, ms, "^", color="C2", label="twin, pinned injector, rms 0")
         bx.plot([0.0301], [L_H_EXPERIMENT_M / lam12], "k*", ms=10, label="experiment, D = 12 mm")
         bx.set_xlabel("xi_dr = dr / lambda")
         bx.set_ylabel("l_h / lambda")
