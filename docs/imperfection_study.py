@@ -246,7 +246,7 @@ def figure(
                 los.append(np.nanmean(lh) - np.nanmin(lh))
                 his.append(np.nanmax(lh) - np.nanmean(lh))
             bx.errorbar(xs, ms, yerr=[los, his], marker=marker, ls="none", capsize=3,
-                        label=f"twin, rms {amp:g} 1/m")  # fmt: skip
+                        label=f"twin, clamped, rms {amp:g} 1/m (correlation 50 mm)")  # fmt: skip
         if pinned_pipes:
             gq = grouped(pinned_pipes, "pipe.inner_diameter_m")
             xs = [f(g[0], "xi_dr") for _, g in sorted(gq.items())]
