@@ -91,3 +91,10 @@ def test_first_touch_is_recorded_and_not_after_the_held_initiation():
     first, held = r.metadata["l_top_first_m"], r.events.l_h_m
     assert first is not None and held is not None
     assert first <= held
+
+
+def test_the_same_rod_at_every_element_length():
+    coarse = imperfection_curvature(100, 5e-3, 0.5, 0.05, seed=3)
+    fine = imperfection_curvature(200, 2.5e-3, 0.5, 0.05, seed=3)
+    # point j of the coarse rod is (100 - j) 5 mm from the tip: fine point 2 j
+    assert np.allclose(fine[:, 0::2], coarse)

@@ -63,32 +63,45 @@ IMPERFECTION_STREAM = 0x1A9E_C0DE
 the kernel's lateral kicks)."""
 
 
+IMPERFECTION_GRID_M = 1e-3
+"""Spacing of the grid the imperfection's curvature field is drawn on (arc length
+from the tip), whatever the element length: the same seed gives the same rod at
+every discretisation. Correlation lengths of a few mm and below are not resolved."""
+
+
 def imperfection_curvature(
     n_points: int, spacing_m: float, rms_1_m: float, correlation_m: float, seed: int
 ) -> np.ndarray:
     """A seeded random natural curvature (2, n_points) in the two bending directions
-    (d1, d2) at the Voronoi points, point n_points - 1 nearest the tip.
+    (d1, d2) at Voronoi points `spacing_m` apart, point n_points - 1 one spacing
+    from the tip (point j at arc length (n_points - j) spacing_m from it).
 
     Each component is stationary Gaussian noise of standard deviation
     rms_1_m / sqrt(2) (so the curvature magnitude has rms `rms_1_m`) with the
-    correlation exp(-s^2 / (2 correlation_m^2)): white noise on the points, padded
-    by 4 correlation lengths each side, convolved with a Gaussian of standard
-    deviation correlation_m / sqrt(2) normalised to unit energy. The noise is laid
-    out from the tip back, so a longer rod gets the same field near its tip; the
-    same seed gives the same field."""
+    correlation exp(-s^2 / (2 correlation_m^2)): white noise on a grid of
+    `IMPERFECTION_GRID_M` from the tip back, padded by 4 correlation lengths each
+    side, convolved with a Gaussian of standard deviation correlation_m / sqrt(2)
+    normalised to unit energy, and interpolated linearly at the points. So a longer
+    rod, or one cut in other elements, has the same curvature at the same distance
+    from its tip; the same seed gives the same field."""
     out = np.zeros((2, n_points))
     if rms_1_m == 0.0 or n_points == 0:
         return out
-    half = max(1, math.ceil(4 * correlation_m / spacing_m))
-    s = spacing_m * np.arange(-half, half + 1)
-    kernel = np.exp(-(s**2) / correlation_m**2)  # Gaussian of sd correlation_m / sqrt(2)
+    g = IMPERFECTION_GRID_M
+    s_pts = spacing_m * (n_points - np.arange(n_points))
+    n_grid = math.ceil(s_pts[0] / g) + 2
+    half = max(1, math.ceil(4 * correlation_m / g))
+    lag = g * np.arange(-half, half + 1)
+    kernel = np.exp(-(lag**2) / correlation_m**2)  # Gaussian of sd correlation_m / sqrt(2)
     kernel /= math.sqrt(float(np.sum(kernel**2)))
     sigma = rms_1_m / math.sqrt(2)
+    s_grid = g * np.arange(n_grid)
     for c in range(2):
         noise = np.random.default_rng([int(seed), IMPERFECTION_STREAM, c]).standard_normal(
-            n_points + 2 * half
+            n_grid + 2 * half
         )
-        out[c] = sigma * np.convolve(noise, kernel, mode="valid")[::-1]
+        field_c = np.convolve(noise, kernel, mode="valid")  # field_c[k] at s = k g
+        out[c] = sigma * np.interp(s_pts, s_grid, field_c)
     return out
 
 
