@@ -1,6 +1,7 @@
 """The README's tables and figure for issue 16 (why the simulated rod buckles late),
-from the results of the `imperfection`, `imperfection-pipes`, `lh-attribution` and
-`lh-attribution-d21` and `imperfection-pinned` studies (`lockup study NAME --out docs/data/NAME.csv`).
+from the results of the `imperfection`, `imperfection-pipes`, `lh-attribution`,
+`lh-attribution-d21`, `imperfection-pinned`, `imperfection-elements`
+and `pinned-pipes` studies (`lockup study NAME --out docs/data/NAME.csv`).
 
 Run: python docs/imperfection_study.py [DATA_DIR] [OUT.png]
      (default docs/data and docs/images/imperfection.png); prints the tables.
@@ -107,6 +108,16 @@ def main(argv: list[str]) -> int:
               f"(chord deviation {chord_deviation_mm(a, corr, lam12):.2f} mm over lambda = "
               f"{lam12:.3f} m); 0.70 m at {b:.2f} 1/m "
               f"({chord_deviation_mm(b, corr, lam12):.2f} mm)")  # fmt: skip
+
+    conv = rows(data / "imperfection-elements.csv")
+    if conv:
+        print("\n## Element length (D = 12 mm, 8 1/m rms, 50 mm correlation)\n")
+        print("| element (mm) | " + " | ".join(f"seed {k}" for k in range(5)) + " | mean |")
+        print("|---|---|---|---|---|---|---|")
+        for (el,), group in sorted(grouped(conv, "numerics.element_length_m").items()):
+            lh = [f(r, "l_h_m") for r in sorted(group, key=lambda r: int(r["seed"]))]
+            cells = " | ".join(f"{x:.3f}" for x in lh)
+            print(f"| {el * 1e3:g} | {cells} | {np.nanmean(lh):.3f} |")
 
     pinned = imperfection_table(rows(data / "imperfection-pinned.csv"))
     if pinned:
