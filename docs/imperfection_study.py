@@ -130,14 +130,17 @@ def main(argv: list[str]) -> int:
         print(f"\npinned: l_h = 0.55 m at rms {a:.2f} 1/m (chord deviation "
               f"{chord_deviation_mm(a, pinned[0][0], lam12):.2f} mm over lambda)")  # fmt: skip
 
-    if pipes:
-        print("\n## l_h across the paper's pipes (5 seeds), against Eq. 21\n")
+    pinned_imp_pipes = rows(data / "imperfection-pinned-pipes.csv")
+    for title, pipe_rows in (("clamped", pipes), ("pinned, rotary inertia x 4", pinned_imp_pipes)):
+        if not pipe_rows:
+            continue
+        print(f"\n## l_h across the paper's pipes ({title}, 5 seeds), against Eq. 21\n")
         print(
-            "| D mm | rms kappa (1/m) | l_h mean (m) | min-max | l_h / lambda | Eq. 21 | ratio "
+            "| D mm | rms kappa (1/m) | runs | l_h mean (m) | min-max | l_h / lambda | Eq. 21 | ratio "
             "| P_h 2 cm (mN) | P_h 10 mm before (mN) | Eq. 3 (mN) |"
         )
-        print("|---|---|---|---|---|---|---|---|---|---|")
-        gp = grouped(pipes, "pipe.inner_diameter_m", "numerics.imperfection_curvature_1_m")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        gp = grouped(pipe_rows, "pipe.inner_diameter_m", "numerics.imperfection_curvature_1_m")
         for (d, amp), group in sorted(gp.items()):
             lh = np.array([f(r, "l_h_m") for r in group])
             lam, eq21 = f(group[0], "lambda_m"), f(group[0], "l_h_bar_eq21")
@@ -145,7 +148,7 @@ def main(argv: list[str]) -> int:
             ph = 1e3 * float(np.nanmean([f(r, "P_h_n") for r in group]))
             pb = 1e3 * float(np.nanmean([f(r, "P_h_before_n") for r in group]))
             p3 = 1e3 * f(group[0], "P_h_theory_n")
-            print(f"| {d * 1e3:.1f} | {amp:g} | {m:.3f} | {np.nanmin(lh):.3f}-{np.nanmax(lh):.3f} "
+            print(f"| {d * 1e3:.1f} | {amp:g} | {len(group)} | {m:.3f} | {np.nanmin(lh):.3f}-{np.nanmax(lh):.3f} "
                   f"| {m / lam:.2f} | {eq21:.2f} | {m / lam / eq21:.2f} | {ph:.1f} | {pb:.1f} "
                   f"| {p3:.1f} |")  # fmt: skip
 
@@ -194,7 +197,7 @@ def main(argv: list[str]) -> int:
                 print(f"| helical criterion: first touch (not held) | {first:.3f} | "
                       f"{(first - lh) * 1e3:+.1f} | {100 * (first / lh - 1):+.1f} | | | |")  # fmt: skip
 
-    figure(table, pinned, pipes, pinned_pipes, lam12, out)
+    figure(table, pinned, pipes, pinned_pipes, pinned_imp_pipes, lam12, out)
     return 0
 
 
@@ -203,6 +206,7 @@ def figure(
     pinned: list[tuple],
     pipes: list[dict[str, str]],
     pinned_pipes: list[dict[str, str]],
+    pinned_imp_pipes: list[dict[str, str]],
     lam12: float,
     out: Path,
 ) -> None:
@@ -244,9 +248,10 @@ def figure(
     if pipes:
         xi = np.linspace(0.012, 0.08, 100)
         bx.plot(xi, helical_initiation_length_dimensionless(0.54, xi), "k-", label="Eq. 21")
-        gp = grouped(pipes, "numerics.imperfection_curvature_1_m", "pipe.inner_diameter_m")
-        amps = sorted({k[0] for k in gp})
-        for amp, marker in zip(amps, "os^", strict=False):
+        series = [("clamped", pipes, a, m) for a, m in ((0.0, "o"), (17.8, "s"))]
+        series.append(("pinned, rotary inertia x 4,", pinned_imp_pipes, 5.6, "D"))
+        for title, pipe_rows, amp, marker in series:
+            gp = grouped(pipe_rows, "numerics.imperfection_curvature_1_m", "pipe.inner_diameter_m")
             xs, ms, los, his = [], [], [], []
             for (a, _d), group in sorted(gp.items()):
                 if a != amp:
@@ -256,17 +261,18 @@ def figure(
                 ms.append(np.nanmean(lh))
                 los.append(np.nanmean(lh) - np.nanmin(lh))
                 his.append(np.nanmax(lh) - np.nanmean(lh))
-            bx.errorbar(xs, ms, yerr=[los, his], marker=marker, ls="none", capsize=3,
-                        label=f"twin, clamped, rms {amp:g} 1/m (correlation 50 mm)")  # fmt: skip
+            if xs:
+                bx.errorbar(xs, ms, yerr=[los, his], marker=marker, ls="none", capsize=3,
+                            label=f"twin, {title} rms {amp:g} 1/m")  # fmt: skip
         if pinned_pipes:
             gq = grouped(pinned_pipes, "pipe.inner_diameter_m")
             xs = [f(g[0], "xi_dr") for _, g in sorted(gq.items())]
             ms = [np.nanmean([f(r, "l_h_bar") for r in g]) for _, g in sorted(gq.items())]
-            bx.plot(xs, ms, "^", color="C2", label="twin, pinned injector, rms 0")
+            bx.plot(xs, ms, "^", color="C2", label="twin, pinned, rms 0 1/m")
         bx.plot([0.0301], [L_H_EXPERIMENT_M / lam12], "k*", ms=10, label="experiment, D = 12 mm")
         bx.set_xlabel("xi_dr = dr / lambda")
         bx.set_ylabel("l_h / lambda")
-        bx.set_title("the paper's pipes, one imperfection")
+        bx.set_title("the paper's pipes, one imperfection (correlation 50 mm)")
         bx.legend(fontsize=8)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
