@@ -248,9 +248,9 @@ def figure(
     if pipes:
         xi = np.linspace(0.012, 0.08, 100)
         bx.plot(xi, helical_initiation_length_dimensionless(0.54, xi), "k-", label="Eq. 21")
-        series = [("clamped", pipes, a, m) for a, m in ((0.0, "o"), (17.8, "s"))]
-        series.append(("pinned, rotary inertia x 4,", pinned_imp_pipes, 5.6, "D"))
-        for title, pipe_rows, amp, marker in series:
+        series = [("clamped", pipes, 0.0, "o", "C0"), ("clamped", pipes, 17.8, "s", "C1")]
+        series.append(("pinned, rotary inertia x 4,", pinned_imp_pipes, 5.6, "D", "C3"))
+        for title, pipe_rows, amp, marker, color in series:
             gp = grouped(pipe_rows, "numerics.imperfection_curvature_1_m", "pipe.inner_diameter_m")
             xs, ms, los, his = [], [], [], []
             for (a, _d), group in sorted(gp.items()):
@@ -262,14 +262,21 @@ def figure(
                 los.append(np.nanmean(lh) - np.nanmin(lh))
                 his.append(np.nanmax(lh) - np.nanmean(lh))
             if xs:
-                bx.errorbar(xs, ms, yerr=[los, his], marker=marker, ls="none", capsize=3,
+                bx.errorbar(xs, ms, yerr=[los, his], marker=marker, ls="none", capsize=3, color=color,
                             label=f"twin, {title} rms {amp:g} 1/m")  # fmt: skip
         if pinned_pipes:
             gq = grouped(pinned_pipes, "pipe.inner_diameter_m")
             xs = [f(g[0], "xi_dr") for _, g in sorted(gq.items())]
             ms = [np.nanmean([f(r, "l_h_bar") for r in g]) for _, g in sorted(gq.items())]
             bx.plot(xs, ms, "^", color="C2", label="twin, pinned, rms 0 1/m")
-        bx.plot([0.0301], [L_H_EXPERIMENT_M / lam12], "k*", ms=10, label="experiment, D = 12 mm")
+        bx.plot(
+            [0.0301],
+            [L_H_EXPERIMENT_M / lam12],
+            "k*",
+            ms=12,
+            zorder=5,
+            label="experiment, D = 12 mm",
+        )
         bx.set_xlabel("xi_dr = dr / lambda")
         bx.set_ylabel("l_h / lambda")
         bx.set_title("the paper's pipes, one imperfection (correlation 50 mm)")
