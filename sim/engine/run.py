@@ -27,7 +27,11 @@ Set-up (paper sections 4.1-4.2):
   gets a lateral (y) force uniform in +-`numerics.imperfection` w l0
   sqrt(free nodes) (on average, the impulse variance of that force on every
   node every step), decaying as exp(-t / tau), from a splitmix64 stream seeded
-  with `numerics.seed` (same seed and parameters, same result).
+  with `numerics.seed` (same seed and parameters, same result);
+* the manufacturing imperfection as geometry: a seeded random natural
+  curvature of rms `numerics.imperfection_curvature_1_m` and correlation length
+  `numerics.imperfection_correlation_m` (`state.imperfection_curvature`; 0, the
+  default, leaves the rod straight).
 """
 
 from __future__ import annotations
@@ -269,7 +273,15 @@ class Injection:
         n_out = math.ceil(self.max_time * num.force_rate_hz) + 4
         _check_size(case, n, self.max_time)
         check_budget(case, self.dt, n, self.max_time)  # memory and run time, before allocating
-        props: RodProps = rod_props(rod, n, el, num.rotary_inertia_scale)
+        props: RodProps = rod_props(
+            rod,
+            n,
+            el,
+            num.rotary_inertia_scale,
+            imperfection_rms_1_m=num.imperfection_curvature_1_m,
+            imperfection_correlation_m=num.imperfection_correlation_m,
+            seed=num.seed,
+        )
         if num.axial_stiffness_scale != 1.0:  # EA alone (the axial-wave step limit)
             props = props._replace(shear_k=props.shear_k * [1, 1, num.axial_stiffness_scale])
         p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
@@ -297,6 +309,7 @@ class Injection:
         self.contact_info: tuple[float, int, int] | None = None
         self.l_tip: float | None = None
         self.top_checks = 0
+        self.l_top_first: float | None = None  # the first candidate's length: first touch
         self.element_steps = 0
         self.phases: list[tuple[int, float]] = []  # (first force sample, speed)
         self.inject_samples = 0  # force samples taken at positive speed, from the start
@@ -428,6 +441,8 @@ class Injection:
         el = self.case.numerics.element_length_m
         i0 = st.i0
         cnt = st.counters
+        if self.l_top_first is None and cnt.it_top[0] >= 0:
+            self.l_top_first = float(cnt.top_length[0])  # first touch, held or not
         if self.t_h is None and cnt.it_top[0] >= 0:
             # a candidate: confirmed once a free node is still at the top at
             # TOP_PERSIST_CHECKS checks in a row (a hop across a small gap is not
@@ -535,6 +550,8 @@ class Injection:
             "seed": num.seed,
             "imperfection_force_n": p.imp_force,
             "imperfection_decay_s": num.imperfection_decay_s,
+            "imperfection_curvature_1_m": num.imperfection_curvature_1_m,
+            "imperfection_correlation_m": num.imperfection_correlation_m,
             "material_damping_s": num.material_damping_s,
             "rotary_inertia_scale": num.rotary_inertia_scale,
             "axial_stiffness_scale": num.axial_stiffness_scale,
@@ -544,6 +561,7 @@ class Injection:
             "ns_per_element_step": wall * 1e9 / max(1, self.element_steps),
             "P_h_window_coverage": coverage,
             "P_h_before_n": p_before,
+            "l_top_first_m": self.l_top_first,
             "helical_criterion": f"free node above z = {num.top_height_fraction:g} dr",
             "tip_stop_criterion": "tip advanced < 5 % of the last 3 cm injected",
             "speed_phases": [{"first_sample": k0, "speed_m_s": v} for k0, v in self.phases],

@@ -58,13 +58,70 @@ def make_params(base: Params | None = None, **changes: Any) -> Params:
     return Params(*(_PARAM_TYPES[f](getattr(merged, f)) for f in Params._fields))
 
 
+IMPERFECTION_STREAM = 0x1A9E_C0DE
+"""Mixed with the seed for the imperfection's curvature field (a stream apart from
+the kernel's lateral kicks)."""
+
+
+IMPERFECTION_GRID_M = 1e-3
+"""Spacing of the grid the imperfection's curvature field is drawn on (arc length
+from the tip), whatever the element length: the same seed gives the same rod at
+every discretisation. Correlation lengths of a few mm and below are not resolved."""
+
+
+def imperfection_curvature(
+    n_points: int, spacing_m: float, rms_1_m: float, correlation_m: float, seed: int
+) -> np.ndarray:
+    """A seeded random natural curvature (2, n_points) in the two bending directions
+    (d1, d2) at Voronoi points `spacing_m` apart, point n_points - 1 one spacing
+    from the tip (point j at arc length (n_points - j) spacing_m from it).
+
+    Each component is stationary Gaussian noise of standard deviation
+    rms_1_m / sqrt(2) (so the curvature magnitude has rms `rms_1_m`) with the
+    correlation exp(-s^2 / (2 correlation_m^2)): white noise on a grid of
+    `IMPERFECTION_GRID_M` from the tip back, padded by 4 correlation lengths each
+    side, convolved with a Gaussian of standard deviation correlation_m / sqrt(2)
+    normalised to unit energy, and interpolated linearly at the points. So a longer
+    rod, or one cut in other elements, has the same curvature at the same distance
+    from its tip; the same seed gives the same field."""
+    out = np.zeros((2, n_points))
+    if rms_1_m == 0.0 or n_points == 0:
+        return out
+    g = IMPERFECTION_GRID_M
+    s_pts = spacing_m * (n_points - np.arange(n_points))
+    n_grid = math.ceil(s_pts[0] / g) + 2
+    half = max(1, math.ceil(4 * correlation_m / g))
+    lag = g * np.arange(-half, half + 1)
+    kernel = np.exp(-(lag**2) / correlation_m**2)  # Gaussian of sd correlation_m / sqrt(2)
+    kernel /= math.sqrt(float(np.sum(kernel**2)))
+    sigma = rms_1_m / math.sqrt(2)
+    s_grid = g * np.arange(n_grid)
+    for c in range(2):
+        noise = np.random.default_rng([int(seed), IMPERFECTION_STREAM, c]).standard_normal(
+            n_grid + 2 * half
+        )
+        field_c = np.convolve(noise, kernel, mode="valid")  # field_c[k] at s = k g
+        out[c] = sigma * np.interp(s_pts, s_grid, field_c)
+    return out
+
+
 def rod_props(
-    rod: Rod, n_elements: int, element_length_m: float, rotary_inertia_scale: float = 1.0
+    rod: Rod,
+    n_elements: int,
+    element_length_m: float,
+    rotary_inertia_scale: float = 1.0,
+    *,
+    imperfection_rms_1_m: float = 0.0,
+    imperfection_correlation_m: float = 0.05,
+    seed: int = 0,
 ) -> RodProps:
     """A uniform rod of `n_elements` elements of `element_length_m` each.
 
     `rotary_inertia_scale` multiplies the cross-sections' moments of inertia
-    (``numerics.rotary_inertia_scale``; 1 is the physical rod)."""
+    (``numerics.rotary_inertia_scale``; 1 is the physical rod). A non-zero
+    `imperfection_rms_1_m` adds `imperfection_curvature` (seeded with `seed`) to
+    the natural curvature: the rod's stress-free shape is randomly wavy
+    (``numerics.imperfection_curvature_1_m``, ``imperfection_correlation_m``)."""
     if n_elements < 2:
         raise ValueError(f"n_elements = {n_elements}: allowed range [2, inf)")
     n = n_elements
@@ -78,6 +135,10 @@ def rod_props(
     kappa0 = np.zeros((3, n - 1))
     kappa0[0] = -kn * math.sin(phi)
     kappa0[1] = kn * math.cos(phi)
+    if imperfection_rms_1_m != 0.0:
+        kappa0[:2] += imperfection_curvature(
+            n - 1, element_length_m, imperfection_rms_1_m, imperfection_correlation_m, seed
+        )
     rho = rod.density_kg_m3 * rotary_inertia_scale
     inertia = np.empty((3, n))
     inertia[0] = rho * rod.second_moment_m4 * l0
