@@ -710,8 +710,8 @@ def _track_columns(
         bottom_edge[j] = bottom
         # An outside level below 0 is the far wall's darkening behind a front-lit rod
         # (reversed contrast): such an edge counts as weak.
-        step_top[j] = in_t - out_t if out_t > -0.05 else 0.0
-        step_bottom[j] = in_b - out_b if out_b > -0.05 else 0.0
+        step_top[j] = in_t - out_t if out_t > -0.1 else 0.0
+        step_bottom[j] = in_b - out_b if out_b > -0.1 else 0.0
         status[j] = 3 if other else 0
 
 
@@ -792,8 +792,8 @@ def _centre_kernel(
     for j in range(n):
         width[j] = bottom[j] - top[j]
         centre[j] = 0.5 * (top[j] + bottom[j])
-        if not ok[j]:
-            continue
+        if not ok[j] or j < k or j >= n - k:
+            continue  # at the image's ends the window is one-sided: no line to leave
         t_off = abs(top[j] - t_med[j]) > jump
         b_off = abs(bottom[j] - b_med[j]) > jump
         if t_off and not b_off:

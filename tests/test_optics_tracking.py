@@ -39,9 +39,12 @@ CASES = [
         name,
         k,
         id=f"{name}-{k + 1}",
-        marks=[pytest.mark.xfail(strict=True, reason=KNOWN_GAPS[(name, k)])]
-        if (name, k) in KNOWN_GAPS
-        else [],
+        marks=(
+            [pytest.mark.xfail(strict=True, reason=KNOWN_GAPS[(name, k)])]
+            if (name, k) in KNOWN_GAPS
+            else []
+        )
+        + ([pytest.mark.slow] if k == 1 else []),  # the middle strengths: -m slow
     )
     for name, levels in optics.EFFECTS.items()
     if name != "all"
