@@ -181,9 +181,7 @@ def main() -> None:
         for k, opt in enumerate(optics.EFFECTS[name]):
             scene = optics.make_scene(cam, opt)
             bgs = [shot(optics.render(scene, None, ROD_D, rng)) for _ in range(4)]
-            tracker = Tracker.from_background_frames(
-                bgs, 12e-3, rod_diameter_m=ROD_D, nominal=cam
-            )
+            tracker = Tracker.from_background_frames(bgs, 12e-3, rod_diameter_m=ROD_D, nominal=cam)
             pix = 100 * (tracker.camera.pixel_size_m / cam.pixel_size_m - 1)
             acc = accuracy(scene, tracker, rng)
             status, found, truth = onset_error(scene, tracker, rng, math.pi)
