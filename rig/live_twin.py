@@ -24,10 +24,10 @@ twin sends a "twin_lag" notice with the lag (the protocol records it as an event
 and shows it) and again when the lag doubles, and a note when it has caught up. A
 failed engine (blow-up) is a fatal notice: the protocol stops the test with it.
 
-The engine lives behind an adapter, the one place that touches sim.engine:
-`EngineAdapter` for the engine without rod-rod contact (kernel parameter vector,
-speed set by re-basing P_L_START), `InjectionAdapter` for the stepping API with
-rod-rod contact (`sim.engine.Injection`); `make_engine` picks the one installed.
+The engine lives behind one adapter, the one place that touches sim.engine:
+`InjectionAdapter`, on the stepping API (`sim.engine.Injection`, rod-rod contact
+through lock-up); its kernel releases the GIL, so the engine thread steps while the
+rig's threads (acquisition, emulators, camera, recording) run.
 """
 
 from __future__ import annotations
@@ -67,202 +67,20 @@ REST_LENGTH_M = 1e-4
 
 
 # -- the engine -------------------------------------------------------------------------
-_ADVANCE_NOGIL: Any = None
-
-
-def _advance_nogil() -> Any:
-    """`sim.engine.kernels.advance` compiled once more with nogil=True (same source, same
-    options, cached beside the original under its own name): the engine thread then
-    steps while the rig's threads (acquisition, emulators, camera, recording) run.
-    Today's kernel holds the GIL; with it, the twin at 2x starved behind the camera.
-    If the engine's own kernel gets nogil=True, call it directly instead."""
-    global _ADVANCE_NOGIL
-    if _ADVANCE_NOGIL is None:
-        import types
-
-        import numba
-
-        from sim.engine import kernels as K
-
-        py = K.advance.py_func
-        code = py.__code__.replace(co_name="advance_nogil", co_qualname="advance_nogil")
-        fn = types.FunctionType(code, py.__globals__, "advance_nogil", py.__defaults__)
-        fn.__qualname__ = "advance_nogil"
-        fn.__module__ = py.__module__
-        options = {**K.advance.targetoptions, "nogil": True}
-        options.pop("nopython", None)
-        _ADVANCE_NOGIL = numba.njit(cache=True, **options)(fn)
-    return _ADVANCE_NOGIL
-
-
-class EngineAdapter:
-    """The engine, stepped to a time with a given injected length (everything the twin
-    asks of sim.engine, in one place so that a new stepping API changes only this class).
-
-    Today's engine (`sim.engine.state.Stepper`) computes the injected length as
-    l(t) = p[P_L_START] + p[P_V_INJ] t, so each `advance` sets the speed of its chunk
-    and re-bases the start so that l is continuous and exact at the chunk's end. The
-    rod starts straight with `START_ELEMENTS` elements inside the pipe, as in
-    `sim.engine.simulate`, with the same parameters, time step and seeded imperfection;
-    a twin driven at constant speed from rest therefore reproduces `simulate` to the
-    step. Negative speed (withdrawal) moves the injector's driven node back: nodes
-    that leave the pipe are put on the injector line (see the README's live-twin
-    section for what this does and does not model).
-    """
-
-    def __init__(self, case: Case, *, seed: int | None = None) -> None:
-        from sim.engine import kernels as K
-        from sim.engine.run import (
-            SPARE_ELEMENTS,
-            START_ELEMENTS,
-            build_params,
-        )
-        from sim.engine.stability import choose_dt
-        from sim.engine.state import Stepper, rod_props, straight_state
-
-        self._K = K
-        self.case = case
-        num = case.numerics
-        self.el = num.element_length_m
-        self.dt = choose_dt(case)
-        self.n = math.ceil(case.injection.target_length_m / self.el) + SPARE_ELEMENTS
-        self.start_elements = START_ELEMENTS
-        self.l_start_m = START_ELEMENTS * self.el
-        self.force_rate_hz = num.force_rate_hz
-        props = rod_props(case.rod, self.n, self.el, num.rotary_inertia_scale)
-        p = build_params(case, self.dt, self.l_start_m)
-        p[K.P_V_INJ] = 0.0
-        self.z_inj = float(p[K.P_Z_INJ])
-        state = straight_state(props, (self.l_start_m - self.n * self.el, 0.0, self.z_inj))
-        ip = np.zeros(K.N_IP, dtype=np.int64)
-        ip[K.IP_MODE] = K.MODE_INJECT
-        ip[K.IP_CLAMP] = 1 if num.injector == "clamped" else 0
-        self.seed = num.seed if seed is None else seed
-        self.stepper = Stepper(props, state, p, ip, seed=self.seed, n_out=65_536)
-        self._length = self.l_start_m
-        self._bins_read = 0
-
-    @property
-    def t_s(self) -> float:
-        """Engine time since this rod started, s."""
-        return self.stepper.t_s
-
-    @property
-    def length_m(self) -> float:
-        """Injected length now (the engine's: at least `l_start_m`)."""
-        return self._length
-
-    def step_index(self, t_s: float) -> int:
-        return int(round(t_s / self.dt))
-
-    def chunk_end_s(self, period_s: float) -> float:
-        """Engine time of the end of the next chunk of about `period_s`: a whole number
-        of steps, so that the speed within each chunk is the motion's own."""
-        steps = max(1, int(round(period_s / self.dt)))
-        return (self.stepper.it + steps) * self.dt
-
-    def advance(self, t_s: float, length_m: float) -> None:
-        """Run to engine time `t_s`, the injected length going linearly to `length_m`."""
-        K, st = self._K, self.stepper
-        it0, it1 = st.it, self.step_index(t_s)
-        if it1 <= it0:
-            return
-        length_m = max(float(length_m), self.l_start_m)
-        v = (length_m - self._length) / ((it1 - it0) * self.dt)
-        st.p[K.P_V_INJ] = v
-        st.p[K.P_L_START] = self._length - v * it0 * self.dt
-        while True:
-            status = self._run(it1)
-            if status != K.OUTPUT_FULL:
-                break
-            self._grow_output()
-        self._length = float(st.p[K.P_L_START] + v * st.it * self.dt)
-        if status in (K.NON_FINITE, K.STRAIN):
-            from sim.engine.run import _blow_up
-
-            raise _blow_up(self.case, st, status, self._length)
-
-    def _run(self, it_end: int) -> int:
-        """`Stepper.advance(it_end)`, through the kernel that releases the GIL."""
-        st = self.stepper
-        s, pr = st.state, st.props
-        return int(
-            _advance_nogil()(
-                s.x, s.v, s.q, s.om, pr.l0, pr.node_len, pr.d0, pr.kappa0, pr.mass,
-                pr.inertia, pr.inv, pr.shear_k, pr.bend_k, st.p, st.ip, st.rng, st.ist,
-                st.acc, st._sig_prev, st._kap_prev, st._force, st._torque, st.normal,
-                st._work, st.out_p, st.out_l, st.out_tip, int(it_end),
-            )
-        )  # fmt: skip
-
-    def _grow_output(self) -> None:
-        st = self.stepper
-        for name in ("out_p", "out_l", "out_tip"):
-            old = getattr(st, name)
-            new = np.zeros(2 * len(old))
-            new[: len(old)] = old
-            setattr(st, name, new)
-
-    def new_force_bins(self) -> np.ndarray:
-        """The 1 kHz force bins completed since the last call (mean P over each bin, N);
-        bin k spans engine time [k, k+1) / force_rate_hz."""
-        k1 = int(self.stepper.ist[self._K.IS_NOUT])
-        out = self.stepper.out_p[self._bins_read : k1].copy()
-        self._bins_read = k1
-        return out
-
-    @property
-    def bins_read(self) -> int:
-        return self._bins_read
-
-    def centreline(self) -> np.ndarray:
-        """Node positions (3, n+1), m; nodes upstream of the injector on its line."""
-        st = self.stepper
-        x = st.state.x.copy()
-        i0 = int(st.ist[self._K.IS_I0]) if st.it > 0 else self.n - self.start_elements
-        idx = np.arange(i0)
-        x[0, :i0] = self._length - (self.n - idx) * self.el
-        x[1, :i0] = 0.0
-        x[2, :i0] = self.z_inj
-        return x
-
-    def tip_x_m(self) -> float:
-        return float(self.stepper.state.x[0, -1])
-
-    passes_through_itself = True
-    """Today's engine has no rod-rod contact."""
-
-    def first_self_contact_m(self) -> float | None:
-        """The injected length of the first self-contact once there is one."""
-        return self.length_m if self.self_contact() else None
-
-    def self_contact(self) -> bool:
-        """Whether two distant segments of the rod touch (today's engine has no rod-rod
-        contact: beyond this the rod passes through itself)."""
-        from sim.engine.events import self_contact
-
-        st = self.stepper
-        if st.it == 0:
-            return False
-        i0 = int(st.ist[self._K.IS_I0])
-        touching, _, _, _ = self_contact(
-            st.state.x, i0, self.case.rod.diameter_m, self.case.dr_m, self.el
-        )
-        return touching
-
-
 class InjectionAdapter:
-    """The same interface on the stepping API of the engine with rod-rod contact
-    (`sim.engine.Injection`: named kernel arguments, `Stepper.set_speed` re-bases the
-    injected length at each speed change, self-contact through lock-up). The twin uses
+    """The engine, stepped to a time with a given injected length (everything the twin
+    asks of sim.engine, in one place), on the stepping API of the engine with rod-rod
+    contact (`sim.engine.Injection`: named kernel arguments, `Stepper.set_speed` re-bases
+    the injected length at each speed change, self-contact through lock-up). Each
+    `advance` sets the speed of its chunk so that the injected length is continuous and
+    exact at the chunk's end; driven at constant speed from rest it reproduces
+    `sim.engine.simulate` (same parameters, time step and seeded imperfection). The twin uses
     the Injection's set-up (parameters, time step, self-contact lists) and steps its
     `Stepper` itself, chunk by chunk: `Injection.advance` would also keep snapshots at
     59.94 Hz for the whole test, which the twin does not need."""
 
-    passes_through_itself = False
-
     def __init__(self, case: Case, *, seed: int | None = None) -> None:
-        import sim.engine as E
+        from sim.engine import Injection
         from sim.engine import kernels as K
         from sim.engine.run import START_ELEMENTS
 
@@ -271,7 +89,7 @@ class InjectionAdapter:
             case = case.with_overrides({"numerics.seed": seed})
         self.case = case
         self.seed = case.numerics.seed
-        self.injection = getattr(E, "Injection")(case, max_time_s=60.0)  # noqa: B009
+        self.injection = Injection(case, max_time_s=60.0)
         self.stepper = st = self.injection.stepper
         st.set_speed(0.0)
         self.el = case.numerics.element_length_m
@@ -304,12 +122,7 @@ class InjectionAdapter:
         length_m = max(float(length_m), self.l_start_m)
         st.set_speed((length_m - st.length) / ((it1 - it0) * self.dt))
         while True:
-            status = int(
-                _advance_nogil()(
-                    st.state, st.props, st.params, st.counters, st.scratch, st.self_contact,
-                    st.out, it1,
-                )
-            )  # fmt: skip
+            status = st.advance(it1)  # the kernel releases the GIL (nogil=True)
             if status != K.OUTPUT_FULL:
                 break
             self._grow_output()
@@ -358,14 +171,9 @@ class InjectionAdapter:
         return self._self_contact_m
 
 
-def make_engine(case: Case, *, seed: int | None = None) -> Any:
-    """The engine adapter for the engine installed: `InjectionAdapter` where
-    `sim.engine` has the stepping `Injection` (rod-rod contact), else `EngineAdapter`."""
-    import sim.engine as E
-
-    if hasattr(E, "Injection"):
-        return InjectionAdapter(case, seed=seed)
-    return EngineAdapter(case, seed=seed)
+def make_engine(case: Case, *, seed: int | None = None) -> InjectionAdapter:
+    """The engine for the twin (a fresh rod at rest, seed `seed` or the case's)."""
+    return InjectionAdapter(case, seed=seed)
 
 
 # -- where the injected length comes from ----------------------------------------------
@@ -464,7 +272,7 @@ class TwinCore:
         self.t0_ns = int(t0_ns)
         self.t_ns = self.t0_ns  # engine time, rig ns
         self.rods = 0  # fresh rods started (injections from rest)
-        self.engine: Any = make_engine(case)
+        self.engine = make_engine(case)
         self._base_ns = self.t0_ns  # rig time of the current rod's engine t = 0
         self.bin_end_ns = array.array("q")
         self.bin_p = array.array("d")
@@ -787,8 +595,8 @@ class LiveTwin:
                 self._cond.notify_all()
 
     def _check_self_contact(self, core: TwinCore) -> None:
-        """Say once per rod when it first touches itself (the paper's simulated lock-up),
-        and, with today's engine, that it passes through itself from there on."""
+        """Say once per rod when it first touches itself (the paper's simulated lock-up;
+        the engine's rod-rod contact holds it from there on)."""
         if self._contact_rod == core.rods:
             return
         eng = core.engine  # (the stepping thread: no lock needed)
@@ -797,11 +605,6 @@ class LiveTwin:
             self._contact_rod = core.rods
             text = f"live twin: the rod touches itself at l = {length:.3f} m (the paper's "
             text += "simulated lock-up)"
-            if eng.passes_through_itself:
-                text += (
-                    "; the engine has no rod-rod contact, so past this point the simulated "
-                    "rod passes through itself"
-                )
             self._notify(Notice(self.clock.now_ns(), "note", text, length))
 
     def _check_lag(self, now: int, core: TwinCore) -> None:

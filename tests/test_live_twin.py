@@ -19,9 +19,9 @@ from analysis.tracking import Tracker
 from rig.clock import Clock
 from rig.live_twin import (
     LAG_LIMIT_S,
-    EngineAdapter,
     FrameRenderer,
     ReportedMotion,
+    make_engine,
     offline_run,
 )
 from rig.protocol import ScriptedOperator, run_test
@@ -184,7 +184,7 @@ def slowed(out):
 def test_engine_adapter_reproduces_simulate_at_constant_speed(tmp_path):
     case = rig_case(_config(tmp_path))
     sim = simulate(case)
-    eng = EngineAdapter(case)
+    eng = make_engine(case)
     v = case.injection.speed_m_s
     off = offline_run(case, lambda t: eng.l_start_m + v * t * 1e-9, 0, int(sim.t_s[-1] * 1e9))
     t = (sim.t_s * 1e9).astype(np.int64)

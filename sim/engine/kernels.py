@@ -384,7 +384,7 @@ def _rotate_by(
     qs[8][e] = r20 * q0 + r21 * q1 + r22 * q2
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST, **_NO_NRT)
 def advance(
     st: RodState,
     rod: RodProps,
