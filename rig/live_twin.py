@@ -516,6 +516,11 @@ class LiveTwin:
         self.progress: list[tuple[float, int, int, float]] = []
         self._contact_rod = -1  # the rod whose self-contact was reported
 
+    @property
+    def frames_missed(self) -> int:
+        """Frames that showed no rod because the camera fell too far behind the engine."""
+        return self._frames_missed
+
     # -- lifecycle ---------------------------------------------------------------------
     def start(self, motion: Motion) -> None:
         """Load the compiled engine and renderer (seconds when cold), then run the engine

@@ -150,11 +150,25 @@ def open_virtual_devices(
     simulation at the commanded speed (`result`, or simulated now), as before the
     live twin. `max_real_time_factor` throttles the live engine (tests).
     """
-    from rig.emulators.rig import open_emulated_devices
 
     if live:
         emu, _ = open_live_rig(config, clock, seed=seed, max_real_time_factor=max_real_time_factor)
         return emu.devices
+    return open_playback_rig(config, clock, result=result, progress=progress, seed=seed).devices
+
+
+def open_playback_rig(
+    config: RigConfig,
+    clock: Clock,
+    *,
+    result: SimResult | None = None,
+    progress: bool = False,
+    seed: int = 0,
+) -> EmulatedRig:
+    """The virtual rig playing back one simulation at the commanded speed (`result`, or
+    simulated now), with the emulators exposed (tests); `devices.close()` closes all."""
+    from rig.emulators.rig import open_emulated_devices
+
     camera = camera_for(config) if config.camera.enabled else None
     if result is None:
         result = simulate_for(config, progress=progress)
@@ -163,7 +177,7 @@ def open_virtual_devices(
         config, clock, physics, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed
     )
     emu.devices.closers += [emu.grbl.close, emu.daq.close]
-    return emu.devices
+    return emu
 
 
 def open_live_rig(

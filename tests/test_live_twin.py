@@ -207,9 +207,14 @@ def test_whole_protocol_force_matches_the_offline_run(plain):
     inject, withdraw, timed = plain.force_errors()
     assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
     # withdrawal: the rod slides back out in tension (P < 0), Eq. 6 with the motion's sign
+    # (while the rod is on its way out, from the motion: on a loaded machine the run's
+    # end waits for the lagging stream, long after the rod is out)
     t_out = plain.events["withdraw_start"].t_ns
-    sliding = (plain.t_true > t_out + 1e9) & (plain.t_true < plain.events["run_end"].t_ns - 1e9)
-    assert np.median(plain.offline.force_at(plain.t_true[sliding])) < -0.005
+    t = plain.t_true[(plain.t_true > t_out + 1e9)][::10]
+    out_l = np.array([plain.length(x) for x in t])
+    sliding = t[(out_l > 0.05) & (out_l < plain.length(t_out) - 0.2)]
+    assert len(sliding) > 100
+    assert np.median(plain.offline.force_at(sliding)) < -0.005
 
 
 def test_feed_hold_holds_the_rod_and_the_force_relaxes_without_a_jump(held):
@@ -259,15 +264,14 @@ def test_speed_change_follows_the_controller(slowed):
     # GRBL slows down to stop within what it holds, as the firmware does: the motion is
     # then slower for a while, never faster, and the twin follows it all the same.
     def speeds(t0, t1):
-        v = np.array([slowed.speed_m_s(t) for t in range(t0, t1, 10_000_000)])
-        return v, np.median(v[v > 0.01])
+        return np.array([slowed.speed_m_s(t) for t in range(t0, t1, 10_000_000)])
 
     t_in, t_out = slowed.events["inject_start"].t_ns, slowed.events["withdraw_start"].t_ns
-    before, typical = speeds(t_in + 200_000_000, slowed.marks["override"])
-    assert before.max() < 0.2 * (1 + 1e-3) and typical == pytest.approx(0.2, rel=1e-3)
+    before = speeds(t_in + 200_000_000, slowed.marks["override"])
+    assert before.max() == pytest.approx(0.2, rel=1e-3)  # at most the commanded speed
     # the ramp takes (0.2 - 0.1) m/s / injector.acceleration_m_s2 = 50 ms
-    after, typical = speeds(slowed.marks["applied"] + 100_000_000, t_out)
-    assert after.max() < 0.1 * (1 + 1e-3) and typical == pytest.approx(0.1, rel=1e-3)
+    after = speeds(slowed.marks["applied"] + 100_000_000, t_out)
+    assert after.max() == pytest.approx(0.1, rel=1e-3)  # at most half of it from then on
     inject, withdraw, timed = slowed.force_errors()
     assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
 
@@ -292,12 +296,14 @@ def test_frames_show_the_simulated_rod_on_the_way_in_and_out(plain):
     for phase, frames in phases.items():
         assert len(frames) > 20
         errors, amp = [], []
-        for fr in [frames[i] for i in np.linspace(0, len(frames) - 1, 8).astype(int)]:
+        for fr in [frames[i] for i in np.linspace(0, len(frames) - 1, 12).astype(int)]:
             x = by_t[fr.device_t_ns]
             nodes = visible_nodes(x)
             if np.any(np.diff(nodes[0]) <= 0):
                 continue  # the rod doubles back in view: one centre per column cannot say
             prof = tracker.track(fr.image)
+            if not prof.valid.any() and plain.twin.frames_missed:
+                continue  # the camera fell behind on a loaded machine, and the twin said so
             u, v_mid, _ = cam.project_tube(nodes, r)
             cols = np.arange(len(prof.centre_row_px))
             inside = (cols > u.min() + 2) & (cols < u.max() - 2) & prof.valid
@@ -373,11 +379,11 @@ def test_reported_positions_give_the_motion(tmp_path):
         inj.move(0.2, 0.2)
         t0 = clock.now_ns()
 
-        rtt = []
+        rtt = {}  # report stamp -> its round trip
 
         def poll() -> bool:
             st = inj.status()
-            rtt.append(st.round_trip_ns)
+            rtt[st.t_ns] = st.round_trip_ns
             motion.poll()
             return st.state == "Idle" and clock.now_ns() > t0 + 500_000_000
 
@@ -388,9 +394,16 @@ def test_reported_positions_give_the_motion(tmp_path):
         true = np.array([emu.grbl.axis_mm(MASTER, int(t)) * 1e-3 for t in ts])
     finally:
         emu.devices.close()
-    # a report is stamped mid round trip: off by at most half of it at 0.2 m/s (under
-    # load a round trip takes many ms of rig time); typically a fraction of a millimetre
+    # A report is stamped mid round trip: off by at most half of it at 0.2 m/s (under load
+    # a round trip takes up to hundreds of ms of rig time), so between two reports the
+    # motion is off by at most that of the longer round trip, plus the chord's error in
+    # the 2 m/s^2 ramps (a gap^2 / 8); with short round trips a fraction of a millimetre.
+    stamps = np.array(sorted(rtt), dtype=np.int64)
+    trip = np.array([rtt[s] for s in stamps]) * 1e-9
+    i = np.clip(np.searchsorted(stamps, ts), 1, len(stamps) - 1)
+    gap = (stamps[i] - stamps[i - 1]) * 1e-9
+    a = config.injector.acceleration_m_s2
+    bound = 0.2 * np.maximum(trip[i - 1], trip[i]) / 2 + a * gap**2 / 8 + 1e-4
     err = np.abs(reported - true)
-    assert np.max(err) < 0.2 * max(rtt) * 1e-9 / 2 + 1e-4
-    assert np.median(err) < 0.2 * np.median(rtt) * 1e-9 / 2 + 1e-4
+    assert np.all(err < bound)
     assert true.max() > 0.15

@@ -31,11 +31,12 @@ def test_run_writes_a_recording(tmp_path, capsys):
 def test_virtual_run_locks_up_and_withdraws(tmp_path, capsys):
     """`lockup rig run --virtual`: any rig configuration on the simulator-driven devices."""
     path = tmp_path / "v.mcap"
-    # The live twin computes the physics during the test: at 2x (at 4x it lags on a loaded
-    # 2-core machine, and a force that lags more and more makes the lock-up rule fire late);
-    # D = 21.7 mm, where today's engine (no rod-rod contact) still shows the runaway the
-    # rule looks for at 0.2 m/s (at 33.6 mm P stays under its 0.1 N floor)
-    args = ["rig", "run", "--virtual", "--speedup", "2", "--yes", "--runs", "2",
+    # The live twin computes the physics during the test, in real time: past the first
+    # self-contact the engine's rod-rod contact halves its capacity (about 3 rig s per CPU
+    # s at D = 21.7 mm), so at 2x on a loaded machine it fell seconds behind, the rig saw
+    # the lock-up and the 4 N force limit that late and drove the rod on until the engine
+    # blew up at the injector (strain 0.5, P near 5 N). At 1x it has a margin of 3.
+    args = ["rig", "run", "--virtual", "--speedup", "1", "--yes", "--runs", "2",
             "--set", "protocol.tare_s=1", "--set", "case.injection.speed_m_s=0.2",
             "--set", "protocol.withdraw_speed_m_s=0.2",
             "--set", "case.pipe.inner_diameter_m=0.0217",

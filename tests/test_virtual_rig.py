@@ -8,7 +8,7 @@ from analysis.force_events import force_curve
 from analysis.tracking import Tracker
 from rig.clock import Clock
 from rig.protocol import ScriptedOperator, run_test
-from rig.virtual import SimulationPhysics, camera_for, open_virtual_devices, simulate_for
+from rig.virtual import SimulationPhysics, camera_for, open_playback_rig, simulate_for
 from sim.model import FRAME_RATE_HZ
 from sim.recording import RecordingReader
 from sim.recording.simulated import visible_nodes
@@ -34,15 +34,16 @@ def simulation(config):
 
 @pytest.fixture(scope="module")
 def recording(config, simulation):
-    devices = open_virtual_devices(config, Clock(speedup=4.0), result=simulation, progress=False)
+    emu = open_playback_rig(config, Clock(speedup=4.0), result=simulation)
     try:
-        result = run_test(config, devices, ScriptedOperator())
+        result = run_test(config, emu.devices, ScriptedOperator())
     finally:
-        devices.close()
-    return result
+        emu.devices.close()
+    return result, emu
 
 
 def test_recording_has_gap_free_force_frames_at_rate_and_events(recording):
+    recording, _ = recording
     (outcome,) = recording.runs
     assert outcome.stop_reason in ("lockup", "target_reached")
     with RecordingReader(recording.path) as r:
@@ -62,15 +63,23 @@ def test_recording_has_gap_free_force_frames_at_rate_and_events(recording):
         assert kind in kinds
 
 
-def test_force_channel_reproduces_the_simulation(recording, simulation):
+def test_force_channel_reproduces_the_simulation(recording, simulation, config):
+    recording, emu = recording
     with RecordingReader(recording.path) as r:
         f = r.force()
-        inj = r.injector()
         ev = {e.kind: e for e in r.events()}
     t_inject = ev["inject_start"].t_ns
     # the tare found the emulated slack-loop tension (0.15 N), and the rig subtracts it
     assert ev["tare_done"].value == pytest.approx(0.15, abs=0.002)
-    rec = force_curve(f.t_ns, f.force_n, inj.t_ns, inj.injected_length_m, bin_m=0.01,
+    # Each sample at its true time (the DAQ's sequence number) against the injected length
+    # the emulator's motion had then: the recorded injector channel is stamped mid round
+    # trip, which a loaded machine stretches to many ms (mm at 0.2 m/s x 4), enough to
+    # shift P(l)'s sharp features by a bin (its own accuracy: tests/test_live_twin.py).
+    t_true = emu.daq.sample_time_ns(f.seq.astype(np.int64))
+    axis = config.injector.master_axis
+    t_l = t_true[::10]
+    l_true = np.array([emu.grbl.axis_mm(axis, int(t)) * 1e-3 for t in t_l])
+    rec = force_curve(t_true, f.force_n, t_l, l_true, bin_m=0.01,
                       t0_ns=t_inject, t1_ns=ev["withdraw_start"].t_ns)  # fmt: skip
     t_sim = (simulation.t_s * 1e9).astype(np.int64)
     sim = force_curve(t_sim, simulation.force_n, t_sim, simulation.injected_length_m, bin_m=0.01)
@@ -93,13 +102,19 @@ def test_rendered_frames_match_the_simulated_centreline(config, simulation):
     r = config.case.rod.radius_m
     errors = []
     for i in np.linspace(20, len(simulation.snapshot_length_m) - 1, 8).astype(int):
+        nodes = visible_nodes(simulation.centreline_m[i])
+        if np.any(np.diff(nodes[0]) <= 0):
+            # past lock-up (the engine runs numerics.lockup_overrun_m on, through rod-rod
+            # contact) the rod doubles back in view: one centre per column cannot say
+            continue
         image = physics.frame(0, float(simulation.snapshot_length_m[i]))
         prof = tracker.track(image)
-        u, v_mid, _ = cam.project_tube(visible_nodes(simulation.centreline_m[i]), r)
+        u, v_mid, _ = cam.project_tube(nodes, r)
         cols = np.arange(len(prof.centre_row_px))
         inside = (cols > u.min() + 2) & (cols < u.max() - 2) & prof.valid
         truth = np.interp(cols[inside], u, v_mid)
         errors.append(prof.centre_row_px[inside] - truth)
+    assert len(errors) >= 5
     err = np.concatenate(errors)
     assert len(err) > 1000
     assert np.max(np.abs(err)) < 1.0

@@ -93,11 +93,11 @@ class _Move:
             self.t_acc, self.t_cruise, self.t_dec, self.v_peak = 0.0, 0.0, v0 / a, v0
             return
         length = self.length_mm
-        # v0 -> vp (at +-a), cruise at vp, vp -> 0: the highest vp <= max(v, v0) that fits.
-        vp = min(max(v, v0), math.sqrt(a * length + 0.5 * v0 * v0))
-        vp = max(vp, v0 if v0 * v0 / (2 * a) >= length else 0.0)
-        if v0 > vp:  # cannot even stop in time at full deceleration: stop as fast as allowed
-            vp = v0
+        # v0 -> vp (at +-a), cruise at vp, vp -> 0: the highest vp <= v that fits. A move
+        # entered faster than v (a feed override down) slows to v at a, as GRBL re-plans.
+        vp = min(v, math.sqrt(a * length + 0.5 * v0 * v0))
+        if v0 * v0 / (2 * a) >= length:
+            vp = max(vp, v0)  # cannot even stop in time at full deceleration: as fast as allowed
         d_change = abs(vp * vp - v0 * v0) / (2 * a)
         d_dec = vp * vp / (2 * a)
         self.v_peak = vp
