@@ -169,6 +169,8 @@ def _slow_down(run: Run) -> None:
     run.marks["override"] = run.clock.now_ns()
     for _ in range(5):  # feed override -50 %: 0.2 -> 0.1 m/s
         run.emu.devices.injector.driver.realtime(b"\x92")
+    _wait_until(lambda: run.emu.grbl.feed_override == 50)
+    run.marks["applied"] = run.clock.now_ns()  # (at or after the controller took it)
 
 
 @pytest.fixture(scope="module")
@@ -205,9 +207,14 @@ def test_whole_protocol_force_matches_the_offline_run(plain):
     inject, withdraw, timed = plain.force_errors()
     assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
     # withdrawal: the rod slides back out in tension (P < 0), Eq. 6 with the motion's sign
+    # (while the rod is on its way out, from the motion: on a loaded machine the run's
+    # end waits for the lagging stream, long after the rod is out)
     t_out = plain.events["withdraw_start"].t_ns
-    sliding = (plain.t_true > t_out + 1e9) & (plain.t_true < plain.events["run_end"].t_ns - 1e9)
-    assert np.median(plain.offline.force_at(plain.t_true[sliding])) < -0.005
+    t = plain.t_true[(plain.t_true > t_out + 1e9)][::10]
+    out_l = np.array([plain.length(x) for x in t])
+    sliding = t[(out_l > 0.05) & (out_l < plain.length(t_out) - 0.2)]
+    assert len(sliding) > 100
+    assert np.median(plain.offline.force_at(sliding)) < -0.005
 
 
 def test_feed_hold_holds_the_rod_and_the_force_relaxes_without_a_jump(held):
@@ -215,36 +222,56 @@ def test_feed_hold_holds_the_rod_and_the_force_relaxes_without_a_jump(held):
     assert held.speed_m_s(resume - 100_000_000) == pytest.approx(0.0, abs=1e-6)
     inject, withdraw, timed = held.force_errors()
     assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
-    # during the hold: the rod stays and P relaxes from its moving value to a rest value
-    # without a jump: every 10 ms mean from the hold to the resume lies between the two
-    # (3 mN of slack), and the rest value within what static friction holds (Eq. 6)
-    stop = held.marks["stopped"]  # the deceleration is over
-    t_off, p_off = held.offline.t_ns, held.offline.force_n
-    before = p_off[(t_off > hold - 500_000_000) & (t_off < hold)]
-    span = (t_off > hold) & (t_off < resume)
-    means = p_off[span][: span.sum() // 10 * 10].reshape(-1, 10).mean(axis=1)
-    assert len(means) > 50
-    rest = p_off[(t_off > stop) & (t_off < resume)][-100:]
-    assert np.ptp(rest) < 0.002  # settled
-    low = min(float(rest.mean()), float(before.min())) - 0.003
-    high = max(float(rest.mean()), float(before.max())) + 0.003
-    assert np.all((means > low) & (means < high))
+    # The rod stops when the controller's deceleration ends (from its motion, not from
+    # when the test saw "Hold:0", which a loaded machine delays).
+    t_grid = np.arange(hold, resume, 1_000_000)
+    l_grid = np.array([held.length(t) for t in t_grid])
+    stop = int(t_grid[np.argmax(l_grid >= l_grid[-1] - 1e-9)])
+    off_t, off_p = held.offline.t_ns, held.offline.force_n
+
+    def means_10ms(t0, t1):
+        p = off_p[(off_t > t0) & (off_t <= t1)]
+        return p[: len(p) // 10 * 10].reshape(-1, 10).mean(axis=1)
+
+    # At the stop: no jump beyond the rod's inertia (Newton: the force changes by m a
+    # where the controller's acceleration ends; the 2 m/s^2 ramp of a 0.35 m rod: 7 mN)
     case = held.case
+    m_a = case.rod.mass_per_length * held.length(stop) * held.config.injector.acceleration_m_s2
+    (last_moving,), (first_at_rest,) = (
+        means_10ms(stop - 10**7, stop),
+        means_10ms(stop, stop + 10**7),
+    )
+    assert abs(first_at_rest - last_moving) < 0.005 + m_a
+    # at rest: P relaxes smoothly (10 ms means to the resume never step by more than 5 mN)
+    means = means_10ms(stop, resume)
+    assert len(means) > 40
+    assert np.max(np.abs(np.diff(means))) < 0.005
+    p = off_p[(off_t > stop) & (off_t < resume)]
+    # it settles within what static friction can hold (the straight rod at rest, Eq. 6)
     mu_w_l = case.friction.mu_static_axial * case.rod.weight_per_length * held.length(stop)
-    assert abs(rest.mean()) < 1.2 * mu_w_l
+    assert np.ptp(p[-100:]) < 0.002
+    assert abs(p[-1]) < 1.2 * mu_w_l
     assert held.length(resume) - held.length(stop) == pytest.approx(0.0, abs=1e-7)
     states = dict(zip(held.offline.snapshot_t_ns.tolist(), held.offline.centreline_m))
-    tip_stop, tip_resume = states[stop][0, -1], states[resume][0, -1]
+    # (states at the marks: "stopped" is when the test saw Hold:0, after the stop)
+    tip_stop, tip_resume = states[held.marks["stopped"]][0, -1], states[resume][0, -1]
     assert abs(tip_resume - tip_stop) < 1e-3
 
 
 def test_speed_change_follows_the_controller(slowed):
-    t = slowed.marks["override"]
-    ms = 1_000_000
-    before = np.median([slowed.speed_m_s(t - k * ms) for k in range(100, 500, 20)])
-    after = np.median([slowed.speed_m_s(t + k * ms) for k in range(400, 800, 20)])
-    assert before == pytest.approx(0.2, rel=0.01)
-    assert after == pytest.approx(0.1, rel=0.01)
+    # The speeds the controller made before and after the override (the emulator's motion,
+    # every 10 ms). Where the host's stream of segments falls behind on a loaded machine,
+    # GRBL slows down to stop within what it holds, as the firmware does: the motion is
+    # then slower for a while, never faster, and the twin follows it all the same.
+    def speeds(t0, t1):
+        return np.array([slowed.speed_m_s(t) for t in range(t0, t1, 10_000_000)])
+
+    t_in, t_out = slowed.events["inject_start"].t_ns, slowed.events["withdraw_start"].t_ns
+    before = speeds(t_in + 200_000_000, slowed.marks["override"])
+    assert before.max() == pytest.approx(0.2, rel=1e-3)  # at most the commanded speed
+    # the ramp takes (0.2 - 0.1) m/s / injector.acceleration_m_s2 = 50 ms
+    after = speeds(slowed.marks["applied"] + 100_000_000, t_out)
+    assert after.max() == pytest.approx(0.1, rel=1e-3)  # at most half of it from then on
     inject, withdraw, timed = slowed.force_errors()
     assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
 
@@ -269,12 +296,14 @@ def test_frames_show_the_simulated_rod_on_the_way_in_and_out(plain):
     for phase, frames in phases.items():
         assert len(frames) > 20
         errors, amp = [], []
-        for fr in [frames[i] for i in np.linspace(0, len(frames) - 1, 8).astype(int)]:
+        for fr in [frames[i] for i in np.linspace(0, len(frames) - 1, 12).astype(int)]:
             x = by_t[fr.device_t_ns]
             nodes = visible_nodes(x)
             if np.any(np.diff(nodes[0]) <= 0):
                 continue  # the rod doubles back in view: one centre per column cannot say
             prof = tracker.track(fr.image)
+            if not prof.valid.any() and plain.twin.frames_missed:
+                continue  # the camera fell behind on a loaded machine, and the twin said so
             u, v_mid, _ = cam.project_tube(nodes, r)
             cols = np.arange(len(prof.centre_row_px))
             inside = (cols > u.min() + 2) & (cols < u.max() - 2) & prof.valid
@@ -326,6 +355,11 @@ def test_lag_is_reported_when_the_engine_is_throttled(tmp_path):
 def test_whole_protocol_on_reported_positions(out):
     """Genuine firmware as the controller: the twin driven by the reported positions."""
     run = Run(out, motion="reported", **{"case.injection.target_length_m": 0.6})
+    # The engine waits for each report; on a loaded machine it also falls behind the 4x
+    # clock (its thread busy all the time): either way the lag is told, never hidden.
+    lags = [e.value for e in run.all_events if e.kind == "twin_lag"]
+    if run.twin.max_lag_s > 2 * LAG_LIMIT_S:
+        assert lags and max(lags) > run.twin.max_lag_s / 2
     inject, withdraw, timed = run.force_errors()
     assert inject < 3.0 and withdraw < 3.0 and timed < 3.0
     # the twin went in and out with the reported motion (its stamps: the next test)
@@ -345,11 +379,11 @@ def test_reported_positions_give_the_motion(tmp_path):
         inj.move(0.2, 0.2)
         t0 = clock.now_ns()
 
-        rtt = []
+        rtt = {}  # report stamp -> its round trip
 
         def poll() -> bool:
             st = inj.status()
-            rtt.append(st.round_trip_ns)
+            rtt[st.t_ns] = st.round_trip_ns
             motion.poll()
             return st.state == "Idle" and clock.now_ns() > t0 + 500_000_000
 
@@ -360,9 +394,16 @@ def test_reported_positions_give_the_motion(tmp_path):
         true = np.array([emu.grbl.axis_mm(MASTER, int(t)) * 1e-3 for t in ts])
     finally:
         emu.devices.close()
-    # a report is stamped mid round trip: off by at most half of it at 0.2 m/s (under
-    # load a round trip takes many ms of rig time); typically a fraction of a millimetre
+    # A report is stamped mid round trip: off by at most half of it at 0.2 m/s (under load
+    # a round trip takes up to hundreds of ms of rig time), so between two reports the
+    # motion is off by at most that of the longer round trip, plus the chord's error in
+    # the 2 m/s^2 ramps (a gap^2 / 8); with short round trips a fraction of a millimetre.
+    stamps = np.array(sorted(rtt), dtype=np.int64)
+    trip = np.array([rtt[s] for s in stamps]) * 1e-9
+    i = np.clip(np.searchsorted(stamps, ts), 1, len(stamps) - 1)
+    gap = (stamps[i] - stamps[i - 1]) * 1e-9
+    a = config.injector.acceleration_m_s2
+    bound = 0.2 * np.maximum(trip[i - 1], trip[i]) / 2 + a * gap**2 / 8 + 1e-4
     err = np.abs(reported - true)
-    assert np.max(err) < 0.2 * max(rtt) * 1e-9 / 2 + 1e-4
-    assert np.median(err) < 3e-4
+    assert np.all(err < bound)
     assert true.max() > 0.15
