@@ -26,10 +26,11 @@ import time
 import cv2
 import numpy as np
 
-from analysis.onset import FOUND, NOT_REACHED, detect_helical_onset
+from analysis.onset import detect_helical_onset
 from analysis.tracking import Tracker
 from sim import optics
 from sim.camera import CameraModel, decode_jpeg, encode_jpeg
+from sim.events import Status
 from sim.presets import DEFAULT
 
 ROD_D = DEFAULT.rod.diameter_m
@@ -185,12 +186,12 @@ def main() -> None:
             pix = 100 * (tracker.camera.pixel_size_m / cam.pixel_size_m - 1)
             acc = accuracy(scene, tracker, rng)
             status, found, truth = onset_error(scene, tracker, rng, math.pi)
-            if status == FOUND and found is not None and truth is not None:
+            if status == Status.FOUND and found is not None and truth is not None:
                 onset = f"{found - truth:+d}"
             else:
                 onset = status
             status2, _, truth2 = onset_error(scene, tracker, rng, 0.8 * math.pi)
-            never = "not reached" if status2 == NOT_REACHED and truth2 is None else status2
+            never = "not reached" if status2 == Status.NOT_REACHED and truth2 is None else status2
             print(
                 f"| {name} | {k + 1} | {acc['rms']:.3f} | {acc['max']:.3f} | "
                 f"{acc['wall_rms']:.3f} | {acc['wall_max']:.3f} | {acc['nan_pct']:.2f} | "

@@ -12,10 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from analysis.onset import FOUND, NOT_REACHED, detect_helical_onset
+from analysis.onset import detect_helical_onset
 from analysis.tracking import Tracker
 from sim import optics
 from sim.camera import CameraModel, decode_jpeg, encode_jpeg
+from sim.events import Status
 from sim.presets import DEFAULT
 
 ROD_D = DEFAULT.rod.diameter_m
@@ -188,7 +189,7 @@ def test_onset_within_one_frame_under_each_effect(name, k):
     onset = detect_helical_onset(profiles, times, rest_frames=3, min_rest_columns=20)
     truth = true_first_frame(scene, amplitudes)
     assert truth is not None
-    assert onset.status == FOUND
+    assert onset.status == Status.FOUND
     assert abs(onset.frame_index - truth) <= 1
 
 
@@ -200,4 +201,4 @@ def test_not_reached_when_the_rod_stops_short_of_the_top(name, k):
     scene, profiles, times = film(name, k, amplitudes)
     assert true_first_frame(scene, amplitudes) is None
     onset = detect_helical_onset(profiles, times, rest_frames=3, min_rest_columns=20)
-    assert onset.status == NOT_REACHED
+    assert onset.status == Status.NOT_REACHED

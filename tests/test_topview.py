@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from analysis.errors import AnalysisError
-from analysis.onset import FOUND, NOT_REACHED
 from analysis.topview import branch_table, detect_top_view_onset, theta_from_top_view
 from analysis.tracking import Tracker
 from sim import optics
 from sim.camera import CameraModel, decode_jpeg, encode_jpeg
+from sim.events import Status
 from sim.presets import DEFAULT
 
 ROD_D = DEFAULT.rod.diameter_m
@@ -62,7 +62,9 @@ def bump(a):
     return rod(a * np.exp(-(((X - centre) / (0.25 * CAM.field_length_m)) ** 2)))
 
 
-@pytest.mark.parametrize(("top", "expected"), [(math.pi, FOUND), (0.8 * math.pi, NOT_REACHED)])
+@pytest.mark.parametrize(
+    ("top", "expected"), [(math.pi, Status.FOUND), (0.8 * math.pi, Status.NOT_REACHED)]
+)
 def test_top_view_onset(rig, top, expected):
     scene, tracker = rig
     amplitudes = np.concatenate([np.zeros(2), np.linspace(0, top, 11)[1:], np.full(3, top)])
@@ -71,6 +73,6 @@ def test_top_view_onset(rig, top, expected):
     times = (np.arange(amplitudes.size) * 1e9 / 59.94).astype(np.int64)
     onset = detect_top_view_onset(profiles, times, tracker.camera, ROD_D)
     assert onset.status == expected
-    if expected == FOUND:
+    if expected == Status.FOUND:
         truth = int(np.argmax(np.abs(amplitudes - math.pi) <= 0.12))
         assert abs(onset.frame_index - truth) <= 1
