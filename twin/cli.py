@@ -28,8 +28,9 @@ def _add_demo(subparsers: Any) -> None:
     p.add_argument(
         "--runs", type=int, default=1, help="injections (default 1; the first is reviewed)"
     )
-    p.add_argument("--speedup", type=float, default=2.0,
-                   help="virtual rig clock speed-up (default 2)")  # fmt: skip
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="virtual rig clock speed-up (default 1: past lock-up the live twin "
+                   "needs about half a core per real second; faster runs lag and say so)")  # fmt: skip
     p.add_argument("--output-dir", default="recordings", help="where the recording goes")
     p.add_argument("--open", action="store_true", help="open the rerun viewer (needs a display)")
     p.set_defaults(handler=demo)

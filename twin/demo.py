@@ -53,7 +53,7 @@ def run_demo(
     *,
     pipe_diameter_m: float = 12.0e-3,
     runs: int = 1,
-    speedup: float = 2.0,
+    speedup: float = 1.0,
     output_dir: str | Path = "recordings",
     open_viewer: bool = False,
     progress: bool = True,
