@@ -60,7 +60,7 @@ class Acquisition:
         status_rate_hz: float,
         jpeg_quality: int = 90,
         camera_fps: float = 60000 / 1001,
-        stall_distance_m: float = 0.005,
+        stall_distance_m: float | None = 0.005,
     ) -> None:
         self.devices = devices
         self.clock = devices.clock
@@ -256,7 +256,7 @@ class Acquisition:
                 self._host_late_real = now  # the whole host stalled, this thread too
             last = now
             st = self.status
-            if st is not None:
+            if st is not None and self.stall_distance_m is not None:
                 self._check_unmonitored(st)
 
     def _check_unmonitored(self, st: GrblStatus) -> None:
@@ -270,6 +270,7 @@ class Acquisition:
         sample_ns = self._last_sample_ns
         if sample_ns is None or self.fault is not None or not st.state.startswith(("Run", "Jog")):
             return
+        assert self.stall_distance_m is not None  # (the loop checks only with a limit)
         v = abs(self.commanded_speed_m_s)
         now = self.clock.now_ns()
         positions = self._positions

@@ -212,6 +212,14 @@ class ProtocolRun:
         if notice.fatal and self.acq is not None:
             self.acq._on_fault(RigError(notice.text))
 
+    def _stall_distance_m(self) -> float | None:
+        """The unmonitored-motion limit of the load-cell watchdog (`loadcell.stall_distance_m`);
+        none for the virtual rig, whose force arrives late by the live twin's lag (recorded
+        as twin_lag events, never extrapolated): there the time-based stall still holds."""
+        if self.devices.source == "virtual-rig":
+            return None
+        return self.config.loadcell.stall_distance_m
+
     # -- the test ------------------------------------------------------------------------
     def run(self) -> ProtocolResult:
         from sim.recording import RecordingWriter
@@ -230,7 +238,7 @@ class ProtocolRun:
             status_rate_hz=self.config.injector.status_rate_hz,
             jpeg_quality=self.config.camera.jpeg_quality,
             camera_fps=self.config.camera.fps,
-            stall_distance_m=self.config.loadcell.stall_distance_m,
+            stall_distance_m=self._stall_distance_m(),
         )
         for source in self.devices.notice_sources:
             source.subscribe(self._on_notice)
