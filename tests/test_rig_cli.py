@@ -39,7 +39,7 @@ def test_virtual_run_locks_up_and_withdraws(tmp_path, capsys):
     args = ["rig", "run", "--virtual", "--speedup", "1", "--yes", "--runs", "2",
             "--set", "protocol.tare_s=1", "--set", "case.injection.speed_m_s=0.2",
             "--set", "protocol.withdraw_speed_m_s=0.2",
-            "--set", "case.pipe.inner_diameter_m=0.0217",
+            "--set", "case.pipe.inner_diameter_m=0.012",
             "--set", "camera.width_px=160", "--set", "camera.height_px=48",
             "--output", str(path)]  # fmt: skip
     assert main(args) == 0

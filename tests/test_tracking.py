@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def test_calibration_fails_in_one_line_without_a_pipe():
 @pytest.mark.parametrize("name", sorted(SHAPES))
 def test_tracking_accuracy_on_noisy_blurred_jpeg_frames(view, name):
     cam = dataclasses.replace(ACTUAL, view=view)
-    rng = np.random.default_rng(hash((view, name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{view}-{name}".encode()))  # not hash(): salted
     shape = wall_shape(SHAPES[name])
     bgs, frame = camera_frames(cam, shape, rng)
     tracker = Tracker.from_background_frames(
