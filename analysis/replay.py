@@ -610,11 +610,25 @@ def _replay_rods(log: Rerun, snaps: list[Any], case_record: dict[str, str], at: 
     radius = d_rod / 2 if math.isfinite(d_rod) else 1e-3
     ts, _ = at([s.t_ns for s in snaps])
     ls = np.array([s.injected_length_m for s in snaps])
-    log.strips3d("/world/rod", ts, ls, [rod_points(s.centreline_m) for s in snaps],
-                 color=SIMULATION_RGBA, radius_m=radius)  # fmt: skip
-    log.points3d("/world/rod/contact", ts, ls,
+    log_rod_shapes(log, "/world/rod", ts, ls, snaps, SIMULATION_RGBA, radius)
+
+
+def log_rod_shapes(
+    log: Rerun,
+    entity: str,
+    ts: np.ndarray,
+    ls: np.ndarray,
+    snaps: Sequence[Any],
+    color: tuple[int, int, int, int],
+    radius_m: float,
+) -> None:
+    """Recorded rod shapes in 3-D at their times, and the wall contact of the injected part
+    (`entity`/contact)."""
+    log.strips3d(entity, ts, ls, [rod_points(s.centreline_m) for s in snaps],
+                 color=color, radius_m=radius_m)  # fmt: skip
+    log.points3d(entity + "/contact", ts, ls,
                  [injected_contacts(s.centreline_m, s.contact) for s in snaps],
-                 color=CONTACT_RGBA, radius_m=0.6 * radius)  # fmt: skip
+                 color=CONTACT_RGBA, radius_m=0.6 * radius_m)  # fmt: skip
 
 
 def _number(record: dict[str, str], key: str) -> float:

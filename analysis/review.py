@@ -59,6 +59,7 @@ from analysis.replay import (
     event_level,
     event_text,
     injected_contacts,
+    log_rod_shapes,
     open_viewer,
     pipe_eye,
     quiet_panels,
@@ -591,11 +592,7 @@ def _log_experiment_rod(log: Rerun, reader: RecordingReader, a: pl.RunAnalysis, 
     if snaps:
         ts, _ = at([s.t_ns for s in snaps])
         ls = np.array([s.injected_length_m for s in snaps])
-        log.strips3d("/world/rod/experiment", ts, ls, [rod_points(s.centreline_m) for s in snaps],
-                     color=EXPERIMENT_RGBA, radius_m=radius)  # fmt: skip
-        log.points3d("/world/rod/experiment/contact", ts, ls,
-                     [injected_contacts(s.centreline_m, s.contact) for s in snaps],
-                     color=CONTACT_RGBA, radius_m=0.6 * radius)  # fmt: skip
+        log_rod_shapes(log, "/world/rod/experiment", ts, ls, snaps, EXPERIMENT_RGBA, radius)
     elif _has_side_view_track(a):
         ts, ls = at(vid.tracked_t_ns)
         behind = vid.camera.outer_radius_m + 2 * radius
