@@ -168,7 +168,8 @@ class Acquisition:
 
     # -- force -----------------------------------------------------------------------------
     def _on_batch(self, batch: ForceBatch) -> None:
-        raw = batch.force_n + self.loadcell.tare_n
+        raw = batch.raw_n
+        batch = batch.retared(self.loadcell.tare_n)  # a tare set after it was decoded
         self.limit.check(batch.t_ns, batch.seq, raw, batch.arrival_ns)
         real = time.monotonic()
         gap_ns = batch.arrival_ns - (self._last_arrival_ns or batch.arrival_ns)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -298,8 +299,9 @@ class DaqInfo:
 class ForceBatch:
     """Samples decoded from one read: host-time stamps, sequence numbers, counts, newtons.
 
-    `force_n` is calibrated and tared (the injection force P, compressive > 0).
-    `arrival_ns` is when the bytes that completed the batch reached the host.
+    `force_n` is calibrated and tared (the injection force P, compressive > 0) by
+    `tare_n`, the tare in force when the batch was decoded. `arrival_ns` is when the
+    bytes that completed the batch reached the host.
     """
 
     t_ns: np.ndarray
@@ -307,6 +309,19 @@ class ForceBatch:
     counts: np.ndarray
     force_n: np.ndarray
     arrival_ns: int
+    tare_n: float = 0.0
+
+    @property
+    def raw_n(self) -> np.ndarray:
+        """Calibrated force before the tare (the slack loop's tension included)."""
+        return self.force_n + self.tare_n
+
+    def retared(self, tare_n: float) -> ForceBatch:
+        """The same samples tared by `tare_n`: a batch decoded on the reader thread just
+        before a new tare was set is recorded with the new one, like every later batch."""
+        if tare_n == self.tare_n:
+            return self
+        return dataclasses.replace(self, force_n=self.raw_n - tare_n, tare_n=tare_n)
 
 
 def parse_version_line(line: str) -> DaqInfo:
@@ -496,12 +511,14 @@ class DaqLoadCell:
                 if len(seq) == 0:
                     continue
             self.fit.update(int(seq[-1]), now)
+            tare_n = self.tare_n
             batch = ForceBatch(
                 t_ns=self.fit.stamp(seq),
                 seq=seq,
                 counts=counts,
-                force_n=self.calibration.to_newtons(counts) - self.tare_n,
+                force_n=self.calibration.to_newtons(counts) - tare_n,
                 arrival_ns=now,
+                tare_n=tare_n,
             )
             try:
                 on_batch(batch)

@@ -9,6 +9,7 @@ from rig.clock import Clock
 from rig.config import LoadCellCalibration
 from rig.daq import (
     DaqLoadCell,
+    ForceBatch,
     FrameDecoder,
     SampleClockFit,
     SequenceTracker,
@@ -293,3 +294,16 @@ def test_unplugged_port_is_a_lost_link(rig):
     wait_until(lambda: errors, what="the lost link to be reported")
     assert len(errors) == 1 and isinstance(errors[0], LinkLost)
     assert "link lost" in str(errors[0])
+
+
+def test_a_batch_decoded_before_a_new_tare_is_recorded_with_it():
+    """The reader thread may decode a batch with the old tare just before `end_tare` sets
+    the new one: the acquisition re-tares it, so no sample after the tare keeps the old offset."""
+    old = ForceBatch(
+        t_ns=np.array([1, 2]), seq=np.array([7, 8]), counts=np.array([10, 20]),
+        force_n=np.array([0.30, 0.31]), arrival_ns=3, tare_n=0.0,
+    )  # fmt: skip
+    new = old.retared(0.25)
+    np.testing.assert_allclose(new.force_n, [0.05, 0.06])
+    np.testing.assert_allclose(new.raw_n, old.raw_n)
+    assert new.tare_n == 0.25 and old.retared(0.0) is old
