@@ -56,11 +56,18 @@ class Series:
 
 
 def _save(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Publish the figure atomically; an existing PNG is kept and the new one numbered
+    (NAME-1.png, ...): the path written is returned."""
+    from sim.recording.files import atomic_output
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    _pyplot().close(fig)
-    return path
+    try:
+        with atomic_output(path, overwrite="rename") as (final, fh):
+            fig.savefig(fh, format="png", dpi=130)
+    finally:
+        _pyplot().close(fig)
+    return final
 
 
 def fig3b(

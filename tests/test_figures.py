@@ -48,3 +48,12 @@ def test_fig3b(tmp_path):
 def test_empty_table_is_an_error(tmp_path):
     with pytest.raises(AnalysisError, match="no finished case"):
         figures.fig4(tmp_path / "none.csv", tmp_path / "x.png")
+
+
+def test_an_existing_figure_is_kept_and_the_new_one_numbered(tmp_path):
+    first = figures.fig4(_table(tmp_path), tmp_path / "fig4.png")
+    before = first.read_bytes()
+    second = figures.fig4(_table(tmp_path), tmp_path / "fig4.png")
+    assert first == tmp_path / "fig4.png" and second == tmp_path / "fig4-1.png"
+    assert first.read_bytes() == before and second.stat().st_size > 10_000
+    assert not list(tmp_path.glob("*.part"))
