@@ -461,11 +461,26 @@ class Numerics(Section):
     )
     axial_stiffness_scale: float = num(
         1.0,
-        "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit); "
+        "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit; "
+        "> 1 towards an inextensible rod, the step shrinks as 1 / sqrt of it); "
         "a measurement knob, not a safe speed-up: at 0.1 it moved Fig. 8's l_h by +12 to +27 % "
         "(README, speed of the studies)",
         lo=0.01,
-        hi=1,
+        hi=1e4,
+    )
+    shear_stiffness_scale: float = num(
+        1.0,
+        "factor on the shear stiffness GA alone (large: towards the unshearable Kirchhoff rod; "
+        "the step shrinks as 1 / sqrt of it, unless numerics.rotary_inertia_scale grows with it)",
+        lo=1,
+        hi=1e6,
+    )
+    twist_stiffness_scale: float = num(
+        1.0,
+        "factor on the torsional stiffness GJ alone (large: twist suppressed; small: twist "
+        "free; above E / G the torsional wave shortens the step)",
+        lo=1e-3,
+        hi=1e4,
     )
     max_strain: float = num(
         0.5, "blow-up bound on any stretch or shear strain", lo=0, hi=10, lo_open=True

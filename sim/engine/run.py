@@ -282,8 +282,12 @@ class Injection:
             imperfection_correlation_m=num.imperfection_correlation_m,
             seed=num.seed,
         )
-        if num.axial_stiffness_scale != 1.0:  # EA alone (the axial-wave step limit)
-            props = props._replace(shear_k=props.shear_k * [1, 1, num.axial_stiffness_scale])
+        if num.axial_stiffness_scale != 1.0 or num.shear_stiffness_scale != 1.0:
+            # EA alone (the axial-wave step limit), GA alone (towards Kirchhoff's rod)
+            sh, ax = num.shear_stiffness_scale, num.axial_stiffness_scale
+            props = props._replace(shear_k=props.shear_k * [sh, sh, ax])
+        if num.twist_stiffness_scale != 1.0:  # GJ alone (twist suppressed or free)
+            props = props._replace(bend_k=props.bend_k * [1, 1, num.twist_stiffness_scale])
         p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
         self.params = p
         self.z_inj = p.z_inj
@@ -555,6 +559,8 @@ class Injection:
             "material_damping_s": num.material_damping_s,
             "rotary_inertia_scale": num.rotary_inertia_scale,
             "axial_stiffness_scale": num.axial_stiffness_scale,
+            "shear_stiffness_scale": num.shear_stiffness_scale,
+            "twist_stiffness_scale": num.twist_stiffness_scale,
             "steps": st.it,
             "element_steps": self.element_steps,
             "wall_time_s": wall,

@@ -76,12 +76,25 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
     dx = case.numerics.element_length_m if element_length_m is None else element_length_m
     c = rod.bar_sound_speed
     c_shear = math.sqrt(rod.shear_modulus / rod.density_kg_m3)
-    omega_ax = 2 * c / dx * math.sqrt(case.numerics.axial_stiffness_scale)
-    omega_sh = 2 * c_shear / rod.radius_m / math.sqrt(case.numerics.rotary_inertia_scale)
+    num = case.numerics
+    omega_ax = 2 * c / dx * math.sqrt(num.axial_stiffness_scale)
+    omega_sh = (
+        2 * c_shear / rod.radius_m * math.sqrt(num.shear_stiffness_scale / num.rotary_inertia_scale)
+    )
     omega_c = math.sqrt(case.contact_stiffness_n_m2 / rod.mass_per_length)
-    omega = math.sqrt(omega_ax**2 + omega_sh**2 + omega_c**2)
-    zeta = omega * case.numerics.material_damping_s / 2
-    zeta += contact_damping_ratio(case.numerics.restitution) * omega_c / omega
+    omega2 = omega_ax**2 + omega_sh**2 + omega_c**2
+    # The shear wave (GA on the nodes' mass) and the torsional wave (GJ on the
+    # sections' polar inertia) across one element, 2 c_shear / dx, are slower than
+    # the axial wave 2 c / dx (c_shear < c): the measured rule above does not count
+    # them. Stiffened (numerics.shear_stiffness_scale, twist_stiffness_scale > 1)
+    # they can be the fastest modes, and are added.
+    if num.shear_stiffness_scale > 1.0:
+        omega2 += (2 * c_shear / dx) ** 2 * num.shear_stiffness_scale
+    if num.twist_stiffness_scale > 1.0:
+        omega2 += (2 * c_shear / dx) ** 2 * num.twist_stiffness_scale / num.rotary_inertia_scale
+    omega = math.sqrt(omega2)
+    zeta = omega * num.material_damping_s / 2
+    zeta += contact_damping_ratio(num.restitution) * omega_c / omega
     dt_crit = 2 / omega * (math.sqrt(1 + zeta**2) - zeta)
     return StepLimit(omega_ax, omega_sh, omega_c, zeta, dt_crit)
 

@@ -48,6 +48,16 @@ PENETRATION_LIMIT = 1.0
 STRAIN_RATE_LIMIT_1_S = 200.0
 WARM_UP_S = 0.05
 """No judgement in the first instants (the rod starts at rest on its line)."""
+ROTATION_WARM_UP_M = 0.15
+"""No verdict on the rotation energy before this much rod is in the pipe. A short
+rod with a natural curvature (uniform, or the random imperfection) on the pinned
+injector's free pivot, released from straight, rattles while it is a few
+elements long: at D = 12 mm, 5.6 1/m rms (seed 0) the ratio reaches 13 at
+l = 0.045 m and falls to 0.25 by 0.075 m and 0.01-0.03 from 0.1 m on; uniform
+4 1/m: 1.9 (median of the first 0.6 s), 3.6 at dt_safety 0.1 (so not the step),
+0.27 with the curvature in the vertical plane; the clamp holds it (0.01-0.1). A
+ratio over the first 6 cm (M v^2 of 6e-6 J) stopped those runs at l = 0.063 m.
+The penetration and strain-rate checks judge from WARM_UP_S on."""
 
 
 class StepMonitor:
@@ -98,7 +108,7 @@ class StepMonitor:
         if t < WARM_UP_S:
             self._stretch, self._t_prev = stretch, t
             return
-        if scale > 0:
+        if scale > 0 and length_m >= ROTATION_WARM_UP_M:
             self._ratios.append(rot / scale)
         if len(self._ratios) == WINDOW_CHECKS:
             ratio = float(np.median(self._ratios))

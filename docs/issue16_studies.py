@@ -1,0 +1,268 @@
+"""The README's tables and figures for issue 16's items 1 (twist, shear and stretch:
+the Kirchhoff limit), 3 (the force before l_h at large clearance) and 5 (lock-up
+against Eq. 9, with and without material damping), from the results of the
+`kirchhoff`, `kirchhoff-d21`, `large-clearance`, `lockup-damping` and
+`lockup-damping-d6.6` studies (`lockup study NAME --workers 1 --out
+docs/data/NAME.csv`), and of `imperfection-pipes` and `pinned-pipes` (no
+imperfection) for the force before l_h at every pipe.
+
+Run: python docs/issue16_studies.py [DATA_DIR] [IMAGE_DIR]
+     (default docs/data, docs/images); prints the tables, draws kirchhoff.png and
+     lockup-damping.png.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from imperfection_study import f, grouped, rows
+
+from sim.model import G_STANDARD
+
+L_L_EXPERIMENT_D12_M = 0.75
+"""Section 5.1, D = 12 mm: the experiments' lock-up length (the tip stops)."""
+
+STIFFNESS_KEYS = (
+    ("numerics.shear_stiffness_scale", "GA"),
+    ("numerics.axial_stiffness_scale", "EA"),
+    ("numerics.twist_stiffness_scale", "GJ"),
+    ("numerics.rotary_inertia_scale", "rotary inertia"),
+)
+
+
+def mean(group: list[dict[str, str]], key: str) -> float:
+    vals = [f(r, key) for r in group]
+    return float(np.nanmean(vals)) if any(math.isfinite(v) for v in vals) else math.nan
+
+
+def spread(group: list[dict[str, str]], key: str) -> str:
+    vals = [f(r, key) for r in group if math.isfinite(f(r, key))]
+    return f"{min(vals):.3f}-{max(vals):.3f}" if vals else "-"
+
+
+def weight_mu(r: dict[str, str]) -> float:
+    """mu w of the paper's rod (the rows give d and mu; rho from the rod's preset)."""
+    from sim.presets import PAPER_ROD
+
+    return f(r, "mu") * PAPER_ROD.density_kg_m3 * G_STANDARD * math.pi / 4 * f(r, "d_m") ** 2
+
+
+def kirchhoff_label(params: dict[str, object]) -> str:
+    parts = [
+        f"{name} x {params[k]:g}" for k, name in STIFFNESS_KEYS if k in params and params[k] != 1.0
+    ]
+    return ", ".join(parts) if parts else "baseline (the rod's GA, EA, GJ)"
+
+
+def kirchhoff(data: Path) -> dict[float, list[tuple[dict[str, object], float, float]]]:
+    """Prints the table; (params, mean l_h, delta %) per pipe."""
+    out: dict[float, list[tuple[dict[str, object], float, float]]] = {}
+    for name in ("kirchhoff", "kirchhoff-d21"):
+        rs = rows(data / f"{name}.csv")
+        if not rs:
+            continue
+        d = f(rs[0], "D_m")
+        print(f"\n## {name}: D = {d * 1e3:.1f} mm, 3 seeds\n")
+        print(
+            "| stiffened (x factor) | runs | l_h mean (m) | range | delta | dt (us) | P_h 10 mm before (mN) |"
+        )
+        print("|---|---|---|---|---|---|---|")
+        base = None
+        entries = []
+        for (key,), group in grouped(rs).items():
+            params = {k: v for k, v in json.loads(key).items()}
+            lh = mean(group, "l_h_m")
+            if kirchhoff_label(params).startswith("baseline"):
+                base = lh
+            entries.append((params, group, lh))
+        for params, group, lh in entries:
+            pct = 100 * (lh / base - 1) if base else math.nan
+            print(f"| {kirchhoff_label(params)} | {len(group)} | {lh:.3f} | {spread(group, 'l_h_m')} | "
+                  f"{pct:+.1f} % | {1e6 * mean(group, 'dt_s'):.1f} | "
+                  f"{1e3 * mean(group, 'P_h_before_n'):.1f} |")  # fmt: skip
+            out.setdefault(d, []).append((params, lh, pct))
+        errors = [r for r in _all_rows(data / f"{name}.csv") if r.get("error")]
+        for r in errors:
+            print(f"\n{r['params']}: {r['error']}")
+    return out
+
+
+def _all_rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def large_clearance(data: Path) -> None:
+    """The force before l_h over mu w l_h, at every pipe and at D = 33.6 mm by choice."""
+    print("\n## The force in the 10 mm before l_h against Eq. 6, and Eq. 7 taken apart\n")
+    print("l_h / Eq. 7 = (P before l_h / Eq. 3) / alpha, alpha = P before l_h / (mu w l_h)\n")
+    print("| injector | D mm | runs | l_h (m) | l_h / Eq. 7 | alpha = P / (mu w l_h) | P / Eq. 3 |")
+    print("|---|---|---|---|---|---|---|")
+    for label, name, key in (("clamped", "imperfection-pipes.csv", "numerics.imperfection_curvature_1_m"),
+                             ("pinned", "pinned-pipes.csv", None)):  # fmt: skip
+        rs = rows(data / name)
+        if key is not None:
+            rs = [r for r in rs if json.loads(r["params"]).get(key, 0.0) == 0.0]
+        for (d,), group in sorted(grouped(rs, "pipe.inner_diameter_m").items()):
+            lh = mean(group, "l_h_m")
+            alpha = mean(group, "P_h_before_n") / (weight_mu(group[0]) * lh)
+            p3 = mean(group, "P_h_before_n") / f(group[0], "P_h_theory_n")
+            print(f"| {label} | {d * 1e3:.1f} | {len(group)} | {lh:.3f} | "
+                  f"{lh / f(group[0], 'l_h_theory_m'):.2f} | {alpha:.2f} | {p3:.2f} |")  # fmt: skip
+    rs = rows(data / "large-clearance.csv")
+    if not rs:
+        return
+    print("\n## large-clearance: D = 33.6 mm, 3 seeds\n")
+    print("| choice | runs | l_h (m) | range | l_h / Eq. 7 | alpha = P / (mu w l_h) | P / Eq. 3 |")
+    print("|---|---|---|---|---|---|---|")
+    for (key,), group in grouped(rs).items():
+        params = json.loads(key)
+        label = ", ".join(f"{k.split('.', 1)[1]} = {v}" for k, v in params.items())
+        if params == {"friction.dynamic": 0.54}:
+            label = "baseline: mu = 0.54 static and dynamic, clamped, v = 0.1 m/s"
+        lh = mean(group, "l_h_m")
+        alpha = float(
+            np.nanmean([f(r, "P_h_before_n") / (weight_mu(r) * f(r, "l_h_m")) for r in group])
+        )
+        p3 = mean(group, "P_h_before_n") / f(group[0], "P_h_theory_n")
+        print(f"| {label} | {len(group)} | {lh:.3f} | {spread(group, 'l_h_m')} | "
+              f"{lh / f(group[0], 'l_h_theory_m'):.2f} | {alpha:.2f} | {p3:.2f} |")  # fmt: skip
+
+
+def lockup(data: Path) -> list[tuple[float, float, list[dict[str, str]], list[dict[str, str]]]]:
+    """Prints the table; (D, tau, finished rows, all rows) per group."""
+    all_rs = _all_rows(data / "lockup-damping.csv") + _all_rows(data / "lockup-damping-d6.6.csv")
+    if not all_rs:
+        return []
+    print("\n## lockup-damping: l_l against Eq. 9, 3 seeds (rod-rod contact on; D = 6.6 mm: off)\n")
+    print("| D mm | tau (ms) | runs | l_h (m) | l_l first self-contact (m) | l_l tip stop (m) | Eq. 9 (m) | "
+          "self-contact / Eq. 9 | tip stop / Eq. 9 | (l_l - l_h) / (Eq. 9 - Eq. 7) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    out = []
+    g = grouped(
+        all_rs, "pipe.inner_diameter_m", "numerics.material_damping_s", "numerics.self_contact"
+    )
+    for (d, tau, sc), group in sorted(g.items(), key=lambda kv: (kv[0][0] or 0.0066, kv[0][1])):
+        d = d if d is not None else f(group[0], "D_m")
+        ok = [r for r in group if not r.get("error") or r.get("l_l_self_contact_m")]
+        eq9, eq7 = f(group[0], "l_l_theory_m"), f(group[0], "l_h_theory_m")
+        lh, ls, lt = mean(ok, "l_h_m"), mean(ok, "l_l_self_contact_m"), mean(ok, "l_l_tip_stop_m")
+        grow = (ls - lh) / (eq9 - eq7) if ok else math.nan
+        note = " (no rod-rod forces)" if sc is False else ""
+        runs = f"{len(ok)} of {len(group)}"
+        if not ok:
+            print(
+                f"| {d * 1e3:.1f}{note} | {1e3 * tau:g} | {runs} | - | - | - | {eq9:.3f} | - | - | - |"
+            )
+        else:
+            print(f"| {d * 1e3:.1f}{note} | {1e3 * tau:g} | {runs} | {lh:.3f} | {ls:.3f} ({spread(ok, 'l_l_self_contact_m')}) | "
+                  f"{lt:.3f} | {eq9:.3f} | {ls / eq9:.2f} | {lt / eq9:.2f} | {grow:.2f} |")  # fmt: skip
+        out.append((d, tau, ok, group))
+    errors = {r["error"].split(":")[0] for r in all_rs if r.get("error")}
+    failed = [r for r in all_rs if r.get("error")]
+    if failed:
+        print(f"\n{len(failed)} runs stopped: " + "; ".join(sorted(errors)))
+        for r in failed:
+            p = json.loads(r["params"])
+            print(f"  D = {f(r, 'D_m') * 1e3:.1f} mm, tau = {1e3 * p.get('numerics.material_damping_s', 0):g} ms, "
+                  f"seed {r['seed']}: {r['error'][:160]}")  # fmt: skip
+    return out
+
+
+def figures(kir: dict, lock: list, images: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if kir:
+        fig, ax = plt.subplots(1, 1, figsize=(6.4, 4.2))
+        markers = {"GA": "o", "EA": "s", "GJ": "^"}
+        for d, entries in sorted(kir.items()):
+            color = "tab:blue" if d < 0.015 else "tab:red"
+            for k, name in STIFFNESS_KEYS[:3]:
+                pts = sorted(
+                    {(1.0, 0.0)} | {(float(p[k]), pct) for p, _, pct in entries if set(p) == {k}}
+                )
+                if len(pts) > 1:
+                    ax.plot(*zip(*pts, strict=True), marker=markers[name], color=color, lw=1,
+                            label=f"{name}, D = {d * 1e3:.1f} mm")  # fmt: skip
+            for p, _, pct in entries:
+                if p.get("numerics.rotary_inertia_scale", 1.0) != 1.0:
+                    ax.plot(float(p["numerics.shear_stiffness_scale"]), pct, "x", color=color, ms=9,
+                            label=f"GA and rotary inertia x 100, D = {d * 1e3:.1f} mm")  # fmt: skip
+                if (
+                    p.get("numerics.axial_stiffness_scale", 1.0) != 1.0
+                    and "numerics.shear_stiffness_scale" in p
+                ):
+                    ax.plot(float(p["numerics.shear_stiffness_scale"]), pct, "*", color=color, ms=11,
+                            label=f"GA x 100 and EA x 10, D = {d * 1e3:.1f} mm")  # fmt: skip
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("stiffness factor (1: the rod)")
+        ax.set_ylabel("change of l_h (%), 3 seeds")
+        ax.set_title("towards the Kirchhoff rod: GA, EA, GJ one at a time")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(images / "kirchhoff.png", dpi=110)
+        print(f"wrote {images / 'kirchhoff.png'}")
+    if lock:
+        fig, ax = plt.subplots(1, 2, figsize=(12, 4.4))
+        colors = {0.0: "tab:blue", 0.003: "tab:orange", 0.01: "tab:green"}
+        eq = {}
+        for _d, tau, ok, group in lock:
+            lam = f(group[0], "lambda_m")
+            xi = f(group[0], "xi_dr")
+            eq[xi] = (f(group[0], "l_l_theory_m") / lam, f(group[0], "l_h_theory_m") / lam)
+            c = colors.get(round(tau, 4), "k")
+            off = {0.0: -1, 0.003: 0, 0.01: 1}.get(round(tau, 4), 0) * 0.0007
+            for r in ok:
+                ls, lt, lh = f(r, "l_l_self_contact_m"), f(r, "l_l_tip_stop_m"), f(r, "l_h_m")
+                ax[0].plot(xi + off, ls / lam, "o", color=c, ms=5, mfc=c)
+                if math.isfinite(lt):
+                    ax[0].plot(xi + off, lt / lam, "o", color=c, ms=5, mfc="none")
+                eq9, eq7 = f(r, "l_l_theory_m"), f(r, "l_h_theory_m")
+                ax[1].plot(xi + off, (ls - lh) / (eq9 - eq7), "o", color=c, ms=5)
+        xs = sorted(eq)
+        ax[0].plot(xs, [eq[x][0] for x in xs], "k-", lw=1, label="Eq. 9")
+        ax[0].plot(xs, [eq[x][1] for x in xs], "k:", lw=1, label="Eq. 7 (l_h)")
+        for tau, c in colors.items():
+            ax[0].plot([], [], "o", color=c, label=f"tau = {1e3 * tau:g} ms")
+        ax[0].plot([], [], "ko", mfc="k", label="first self-contact")
+        ax[0].plot([], [], "ko", mfc="none", label="tip stop")
+        ax[0].set_xscale("log")
+        ax[0].set_yscale("log")
+        ax[0].set_xlabel("xi_dr = dr / lambda")
+        ax[0].set_ylabel("l_l / lambda")
+        ax[0].set_title("lock-up against Eq. 9 (clamped, 5 mm elements)")
+        ax[0].legend(fontsize=7)
+        ax[1].axhline(1, color="k", lw=0.8)
+        ax[1].set_xscale("log")
+        ax[1].set_xlabel("xi_dr = dr / lambda")
+        ax[1].set_ylabel("(l_l - l_h) / (Eq. 9 - Eq. 7)")
+        ax[1].set_title("the helical phase's length against the theory's")
+        fig.tight_layout()
+        fig.savefig(images / "lockup-damping.png", dpi=110)
+        print(f"wrote {images / 'lockup-damping.png'}")
+
+
+def main(argv: list[str]) -> int:
+    data = Path(argv[1]) if len(argv) > 1 else Path("docs/data")
+    images = Path(argv[2]) if len(argv) > 2 else Path("docs/images")
+    kir = kirchhoff(data)
+    large_clearance(data)
+    lock = lockup(data)
+    figures(kir, lock, images)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
