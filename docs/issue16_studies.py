@@ -1,8 +1,9 @@
 """The README's tables and figures for issue 16's items 1 (twist, shear and stretch:
 the Kirchhoff limit), 3 (the force before l_h at large clearance) and 5 (lock-up
 against Eq. 9, with and without material damping), from the results of the
-`kirchhoff`, `kirchhoff-d21`, `large-clearance`, `lockup-damping` and
-`lockup-damping-d6.6` studies (`lockup study NAME --workers 1 --out
+`kirchhoff`, `kirchhoff-d21`, `large-clearance`, `lockup-damping`,
+`lockup-damping-d6.6`, `lockup-damping-d33.6`, `lockup-pinned-imperfection` and
+`lockup-pinned-imperfection-long` studies (`lockup study NAME --workers 1 --out
 docs/data/NAME.csv`), and of `imperfection-pipes` and `pinned-pipes` (no
 imperfection) for the force before l_h at every pipe.
 
@@ -25,6 +26,8 @@ from sim.model import G_STANDARD
 
 L_L_EXPERIMENT_D12_M = 0.75
 """Section 5.1, D = 12 mm: the experiments' lock-up length (the tip stops)."""
+L_H_EXPERIMENT_D12_M = 0.55
+"""Section 5.1, D = 12 mm: the experiments' helical initiation length."""
 
 STIFFNESS_KEYS = (
     ("numerics.shear_stiffness_scale", "GA"),
@@ -58,6 +61,10 @@ def kirchhoff_label(params: dict[str, object]) -> str:
     return ", ".join(parts) if parts else "baseline (the rod's GA, EA, GJ)"
 
 
+bands: dict[float, tuple[float, float]] = {}
+"""Per pipe, the baseline seeds' range of l_h around their mean, %."""
+
+
 def kirchhoff(data: Path) -> dict[float, list[tuple[dict[str, object], float, float]]]:
     """Prints the table; (params, mean l_h, delta %) per pipe."""
     out: dict[float, list[tuple[dict[str, object], float, float]]] = {}
@@ -79,12 +86,21 @@ def kirchhoff(data: Path) -> dict[float, list[tuple[dict[str, object], float, fl
             if kirchhoff_label(params).startswith("baseline"):
                 base = lh
             entries.append((params, group, lh))
-        for params, group, lh in entries:
+        def order(entry: tuple[dict[str, object], list[dict[str, str]], float]) -> tuple:
+            p = entry[0]
+            label = kirchhoff_label(p)
+            return (not label.startswith("baseline"), "numerics.twist_stiffness_scale" in p,
+                    len(p), label)  # fmt: skip
+
+        for params, group, lh in sorted(entries, key=order):
             pct = 100 * (lh / base - 1) if base else math.nan
             print(f"| {kirchhoff_label(params)} | {len(group)} | {lh:.3f} | {spread(group, 'l_h_m')} | "
                   f"{pct:+.1f} % | {1e6 * mean(group, 'dt_s'):.1f} | "
                   f"{1e3 * mean(group, 'P_h_before_n'):.1f} |")  # fmt: skip
             out.setdefault(d, []).append((params, lh, pct))
+            if kirchhoff_label(params).startswith("baseline"):
+                vals = [f(r, "l_h_m") for r in group]
+                bands[d] = (100 * (min(vals) / lh - 1), 100 * (max(vals) / lh - 1))
         errors = [r for r in _all_rows(data / f"{name}.csv") if r.get("error")]
         for r in errors:
             print(f"\n{r['params']}: {r['error']}")
@@ -139,7 +155,11 @@ def large_clearance(data: Path) -> None:
 
 def lockup(data: Path) -> list[tuple[float, float, list[dict[str, str]], list[dict[str, str]]]]:
     """Prints the table; (D, tau, finished rows, all rows) per group."""
-    all_rs = _all_rows(data / "lockup-damping.csv") + _all_rows(data / "lockup-damping-d6.6.csv")
+    all_rs = _all_rows(data / "lockup-damping.csv")
+    d33 = _all_rows(data / "lockup-damping-d33.6.csv")
+    if d33:  # there the 5 cm overrun ends the runs before the first self-contact
+        all_rs = [r for r in all_rs if f(r, "D_m") != 0.0336] + d33
+    all_rs += _all_rows(data / "lockup-damping-d6.6.csv")
     if not all_rs:
         return []
     print("\n## lockup-damping: l_l against Eq. 9, 3 seeds (rod-rod contact on; D = 6.6 mm: off)\n")
@@ -147,16 +167,18 @@ def lockup(data: Path) -> list[tuple[float, float, list[dict[str, str]], list[di
           "self-contact / Eq. 9 | tip stop / Eq. 9 | (l_l - l_h) / (Eq. 9 - Eq. 7) |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     out = []
-    g = grouped(
-        all_rs, "pipe.inner_diameter_m", "numerics.material_damping_s", "numerics.self_contact"
-    )
-    for (d, tau, sc), group in sorted(g.items(), key=lambda kv: (kv[0][0] or 0.0066, kv[0][1])):
-        d = d if d is not None else f(group[0], "D_m")
+    g: dict[tuple[float, float, bool], list[dict[str, str]]] = {}
+    for r in all_rs:
+        p = json.loads(r["params"])
+        key = (f(r, "D_m"), float(p.get("numerics.material_damping_s", 0.0)),
+               bool(p.get("numerics.self_contact", True)))  # fmt: skip
+        g.setdefault(key, []).append(r)
+    for (d, tau, sc), group in sorted(g.items()):
         ok = [r for r in group if not r.get("error") or r.get("l_l_self_contact_m")]
         eq9, eq7 = f(group[0], "l_l_theory_m"), f(group[0], "l_h_theory_m")
         lh, ls, lt = mean(ok, "l_h_m"), mean(ok, "l_l_self_contact_m"), mean(ok, "l_l_tip_stop_m")
         grow = (ls - lh) / (eq9 - eq7) if ok else math.nan
-        note = " (no rod-rod forces)" if sc is False else ""
+        note = "" if sc else " (no rod-rod forces)"
         runs = f"{len(ok)} of {len(group)}"
         if not ok:
             print(
@@ -177,6 +199,32 @@ def lockup(data: Path) -> list[tuple[float, float, list[dict[str, str]], list[di
     return out
 
 
+def pinned_lockup(data: Path) -> None:
+    """Lock-up at D = 12 mm, pinned, with the imperfection that gives the experiments' l_h."""
+    short = _all_rows(data / "lockup-pinned-imperfection.csv")
+    long = _all_rows(data / "lockup-pinned-imperfection-long.csv")
+    if not short:
+        return
+    print("\n## lockup-pinned-imperfection: D = 12 mm, pinned, 5.6 1/m rms, rotary inertia x 4, 5 seeds\n")
+    print("| tau (ms) | l_h (m) | l_l tip stop (m) | l_l first self-contact (m, -long) | runs with one | "
+          "(tip stop - l_h) (m) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for tau in sorted({float(json.loads(r["params"])["numerics.material_damping_s"]) for r in short}):
+        def sel(rs: list[dict[str, str]]) -> list[dict[str, str]]:
+            return [r for r in rs if float(json.loads(r["params"])["numerics.material_damping_s"]) == tau]
+
+        a, b = sel(short), [r for r in sel(long) if r.get("l_l_self_contact_m")]
+        lh, lt = mean(a, "l_h_m"), mean(a, "l_l_tip_stop_m")
+        ls = f"{mean(b, 'l_l_self_contact_m'):.3f} ({spread(b, 'l_l_self_contact_m')})" if b else "-"
+        print(f"| {1e3 * tau:g} | {lh:.3f} ({spread(a, 'l_h_m')}) | {lt:.3f} ({spread(a, 'l_l_tip_stop_m')}) | "
+              f"{ls} | {len(b)} of {len(sel(long))} | {lt - lh:.3f} |")  # fmt: skip
+    for r in long:
+        if r.get("error"):
+            p = json.loads(r["params"])
+            print(f"  -long, tau = {1e3 * p['numerics.material_damping_s']:g} ms, seed {r['seed']}: "
+                  f"{r['error'][:120]}")  # fmt: skip
+
+
 def figures(kir: dict, lock: list, images: Path) -> None:
     import matplotlib
 
@@ -188,6 +236,8 @@ def figures(kir: dict, lock: list, images: Path) -> None:
         markers = {"GA": "o", "EA": "s", "GJ": "^"}
         for d, entries in sorted(kir.items()):
             color = "tab:blue" if d < 0.015 else "tab:red"
+            if d in bands:
+                ax.axhspan(*bands[d], color=color, alpha=0.12, lw=0)
             for k, name in STIFFNESS_KEYS[:3]:
                 pts = sorted(
                     {(1.0, 0.0)} | {(float(p[k]), pct) for p, _, pct in entries if set(p) == {k}}
@@ -208,7 +258,7 @@ def figures(kir: dict, lock: list, images: Path) -> None:
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xscale("log")
         ax.set_xlabel("stiffness factor (1: the rod)")
-        ax.set_ylabel("change of l_h (%), 3 seeds")
+        ax.set_ylabel("change of l_h (%), mean of 3 seeds (band: their range)")
         ax.set_title("towards the Kirchhoff rod: GA, EA, GJ one at a time")
         ax.legend(fontsize=7)
         fig.tight_layout()
@@ -224,13 +274,20 @@ def figures(kir: dict, lock: list, images: Path) -> None:
             eq[xi] = (f(group[0], "l_l_theory_m") / lam, f(group[0], "l_h_theory_m") / lam)
             c = colors.get(round(tau, 4), "k")
             off = {0.0: -1, 0.003: 0, 0.01: 1}.get(round(tau, 4), 0) * 0.0007
+            sc = json.loads(group[0]["params"]).get("numerics.self_contact", True)
+            mk = "o" if sc else "s"
             for r in ok:
                 ls, lt, lh = f(r, "l_l_self_contact_m"), f(r, "l_l_tip_stop_m"), f(r, "l_h_m")
-                ax[0].plot(xi + off, ls / lam, "o", color=c, ms=5, mfc=c)
+                ax[0].plot(xi + off, ls / lam, mk, color=c, ms=5, mfc=c)
                 if math.isfinite(lt):
                     ax[0].plot(xi + off, lt / lam, "o", color=c, ms=5, mfc="none")
                 eq9, eq7 = f(r, "l_l_theory_m"), f(r, "l_h_theory_m")
-                ax[1].plot(xi + off, (ls - lh) / (eq9 - eq7), "o", color=c, ms=5)
+                ax[1].plot(xi + off, (ls - lh) / (eq9 - eq7), mk, color=c, ms=5)
+            if abs(f(group[0], "D_m") - 0.012) < 1e-6 and tau == 0.0:
+                exp = (L_L_EXPERIMENT_D12_M / lam, (L_L_EXPERIMENT_D12_M - L_H_EXPERIMENT_D12_M)
+                       / (f(group[0], "l_l_theory_m") - f(group[0], "l_h_theory_m")))  # fmt: skip
+                ax[0].plot(xi, exp[0], "k*", ms=12, label="experiment, D = 12 mm (section 5.1)")
+                ax[1].plot(xi, exp[1], "k*", ms=12, label="experiment, D = 12 mm (section 5.1)")
         xs = sorted(eq)
         ax[0].plot(xs, [eq[x][0] for x in xs], "k-", lw=1, label="Eq. 9")
         ax[0].plot(xs, [eq[x][1] for x in xs], "k:", lw=1, label="Eq. 7 (l_h)")
@@ -238,6 +295,7 @@ def figures(kir: dict, lock: list, images: Path) -> None:
             ax[0].plot([], [], "o", color=c, label=f"tau = {1e3 * tau:g} ms")
         ax[0].plot([], [], "ko", mfc="k", label="first self-contact")
         ax[0].plot([], [], "ko", mfc="none", label="tip stop")
+        ax[0].plot([], [], "ks", label="first self-contact, no rod-rod forces (D = 6.6 mm)")
         ax[0].set_xscale("log")
         ax[0].set_yscale("log")
         ax[0].set_xlabel("xi_dr = dr / lambda")
@@ -249,6 +307,7 @@ def figures(kir: dict, lock: list, images: Path) -> None:
         ax[1].set_xlabel("xi_dr = dr / lambda")
         ax[1].set_ylabel("(l_l - l_h) / (Eq. 9 - Eq. 7)")
         ax[1].set_title("the helical phase's length against the theory's")
+        ax[1].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(images / "lockup-damping.png", dpi=110)
         print(f"wrote {images / 'lockup-damping.png'}")
@@ -260,6 +319,7 @@ def main(argv: list[str]) -> int:
     kir = kirchhoff(data)
     large_clearance(data)
     lock = lockup(data)
+    pinned_lockup(data)
     figures(kir, lock, images)
     return 0
 

@@ -121,7 +121,8 @@ def trace(case: Case) -> tuple[list[dict[str, float]], dict[str, object]]:
             "shortening_mm": 1e3 * (l - tip),  # injected but not arrived at the tip
             "compression_mm": 1e3 * squeeze,  # of which the rod's axial strain
         })  # fmt: skip
-        snaps.append((l, axial_force(run), slide, stick, theta))
+        xs = run.stepper.state.x[:, run.stepper.i0 :] / case.dr_m
+        snaps.append((l, axial_force(run), slide, stick, xs[1:].copy()))
         tip_prev, t_prev, k_prev = tip, t, k
         if run.l_h is not None and l >= run.l_h + AFTER_M:
             break
@@ -130,12 +131,12 @@ def trace(case: Case) -> tuple[list[dict[str, float]], dict[str, object]]:
         r["l_h_m"] = l_h
     target = l_h - PROFILE_BEFORE_M
     best = min(snaps, key=lambda s: abs(s[0] - target))
-    l_p, force, slide, stick, theta = best
+    l_p, force, slide, stick, yz = best
     m = force.size
     s_elem = (np.arange(m) + 0.5) * el  # from the injector
     s_node = np.arange(m + 1) * el
     prof = {"l_m": l_p, "s_elem": s_elem, "force": force, "s_node": s_node,
-            "slide": slide, "stick": stick, "theta": theta}  # fmt: skip
+            "slide": slide, "stick": stick, "yz": yz}  # fmt: skip
     return out, prof
 
 
@@ -256,8 +257,11 @@ def figure(traces: dict, pipes: list[float], out: Path) -> None:
     ax[2].fill_between(s_n, 0, top, where=prof["stick"], color="tab:blue", alpha=0.25, lw=0,
                        label="stuck", step="mid")  # fmt: skip
     ax2 = ax[2].twinx()
-    ax2.plot(s_n, np.degrees(prof["theta"]), color="tab:green", lw=0.8)
-    ax2.set_ylabel("angle up the wall (deg)", color="tab:green")
+    ax2.plot(s_n, prof["yz"][0], color="tab:green", lw=0.8, label="y / dr (side)")
+    ax2.plot(s_n, prof["yz"][1], color="tab:purple", lw=0.8, label="z / dr (height)")
+    ax2.set_ylim(-1.05, 3.2)
+    ax2.set_ylabel("position in the pipe / dr")
+    ax2.legend(fontsize=7, loc="center right")
     ax[2].set_xlabel("arc length from the injector s (m)")
     ax[2].set_ylabel("force (mN)")
     ax[2].set_ylim(0, top)
