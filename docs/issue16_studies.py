@@ -86,6 +86,7 @@ def kirchhoff(data: Path) -> dict[float, list[tuple[dict[str, object], float, fl
             if kirchhoff_label(params).startswith("baseline"):
                 base = lh
             entries.append((params, group, lh))
+
         def order(entry: tuple[dict[str, object], list[dict[str, str]], float]) -> tuple:
             p = entry[0]
             label = kirchhoff_label(p)
@@ -205,17 +206,28 @@ def pinned_lockup(data: Path) -> None:
     long = _all_rows(data / "lockup-pinned-imperfection-long.csv")
     if not short:
         return
-    print("\n## lockup-pinned-imperfection: D = 12 mm, pinned, 5.6 1/m rms, rotary inertia x 4, 5 seeds\n")
+    print(
+        "\n## lockup-pinned-imperfection: D = 12 mm, pinned, 5.6 1/m rms, rotary inertia x 4, 5 seeds\n"
+    )
     print("| tau (ms) | l_h (m) | l_l tip stop (m) | l_l first self-contact (m, -long) | runs with one | "
           "(tip stop - l_h) (m) |")  # fmt: skip
     print("|---|---|---|---|---|---|")
-    for tau in sorted({float(json.loads(r["params"])["numerics.material_damping_s"]) for r in short}):
-        def sel(rs: list[dict[str, str]]) -> list[dict[str, str]]:
-            return [r for r in rs if float(json.loads(r["params"])["numerics.material_damping_s"]) == tau]
+    for tau in sorted(
+        {float(json.loads(r["params"])["numerics.material_damping_s"]) for r in short}
+    ):
+
+        def sel(rs: list[dict[str, str]], tau: float = tau) -> list[dict[str, str]]:
+            return [
+                r
+                for r in rs
+                if float(json.loads(r["params"])["numerics.material_damping_s"]) == tau
+            ]
 
         a, b = sel(short), [r for r in sel(long) if r.get("l_l_self_contact_m")]
         lh, lt = mean(a, "l_h_m"), mean(a, "l_l_tip_stop_m")
-        ls = f"{mean(b, 'l_l_self_contact_m'):.3f} ({spread(b, 'l_l_self_contact_m')})" if b else "-"
+        ls = (
+            f"{mean(b, 'l_l_self_contact_m'):.3f} ({spread(b, 'l_l_self_contact_m')})" if b else "-"
+        )
         print(f"| {1e3 * tau:g} | {lh:.3f} ({spread(a, 'l_h_m')}) | {lt:.3f} ({spread(a, 'l_l_tip_stop_m')}) | "
               f"{ls} | {len(b)} of {len(sel(long))} | {lt - lh:.3f} |")  # fmt: skip
     for r in long:
