@@ -237,7 +237,7 @@ def pinned_lockup(data: Path) -> None:
                   f"{r['error'][:120]}")  # fmt: skip
 
 
-def figures(kir: dict, lock: list, images: Path) -> None:
+def figures(kir: dict, lock: list, images: Path, data: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -300,6 +300,17 @@ def figures(kir: dict, lock: list, images: Path) -> None:
                        / (f(group[0], "l_l_theory_m") - f(group[0], "l_h_theory_m")))  # fmt: skip
                 ax[0].plot(xi, exp[0], "k*", ms=12, label="experiment, D = 12 mm (section 5.1)")
                 ax[1].plot(xi, exp[1], "k*", ms=12, label="experiment, D = 12 mm (section 5.1)")
+        for r in rows(data / "lockup-pinned-imperfection.csv"):
+            tau = round(float(json.loads(r["params"])["numerics.material_damping_s"]), 4)
+            lam, xi = f(r, "lambda_m"), f(r, "xi_dr")
+            c = colors.get(tau, "k")
+            ax[0].plot(xi - 0.0014, f(r, "l_l_tip_stop_m") / lam, "v", color=c, mfc="none", ms=6)
+            grow = (f(r, "l_l_tip_stop_m") - f(r, "l_h_m")) / (
+                f(r, "l_l_theory_m") - f(r, "l_h_theory_m")
+            )
+            ax[1].plot(xi - 0.0014, grow, "v", color=c, mfc="none", ms=6)
+        for a in ax:
+            a.plot([], [], "kv", mfc="none", label="tip stop, pinned, 5.6 1/m rms (D = 12 mm)")
         xs = sorted(eq)
         ax[0].plot(xs, [eq[x][0] for x in xs], "k-", lw=1, label="Eq. 9")
         ax[0].plot(xs, [eq[x][1] for x in xs], "k:", lw=1, label="Eq. 7 (l_h)")
@@ -312,7 +323,7 @@ def figures(kir: dict, lock: list, images: Path) -> None:
         ax[0].set_yscale("log")
         ax[0].set_xlabel("xi_dr = dr / lambda")
         ax[0].set_ylabel("l_l / lambda")
-        ax[0].set_title("lock-up against Eq. 9 (clamped, 5 mm elements)")
+        ax[0].set_title("lock-up against Eq. 9 (5 mm elements; clamped unless marked)")
         ax[0].legend(fontsize=7)
         ax[1].axhline(1, color="k", lw=0.8)
         ax[1].set_xscale("log")
@@ -332,7 +343,7 @@ def main(argv: list[str]) -> int:
     large_clearance(data)
     lock = lockup(data)
     pinned_lockup(data)
-    figures(kir, lock, images)
+    figures(kir, lock, images, data)
     return 0
 
 

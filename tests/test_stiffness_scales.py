@@ -67,3 +67,19 @@ def test_pinned_injector_with_a_natural_curvature_starts():
     r = simulate(case)
     assert r.events.stop_reason == "target_length"
     assert r.metadata["max_rotation_energy_ratio"] < 1.0
+
+
+@pytest.mark.parametrize(
+    ("name", "runs"),
+    [
+        ("kirchhoff", 30), ("kirchhoff-d21", 30), ("large-clearance", 18),
+        ("lockup-damping", 54), ("lockup-damping-d6.6", 9), ("lockup-damping-d33.6", 9),
+        ("lockup-pinned-imperfection", 10), ("lockup-pinned-imperfection-long", 10),
+    ],
+)  # fmt: skip
+def test_issue16_specs_expand(name, runs):
+    from sim.study.spec import load_spec
+
+    cases = load_spec(name).expand()
+    assert len(cases) == runs
+    assert len({c.key for c in cases}) == runs
