@@ -244,7 +244,7 @@ def figures(kir: dict, lock: list, images: Path, data: Path) -> None:
     import matplotlib.pyplot as plt
 
     if kir:
-        fig, ax = plt.subplots(1, 1, figsize=(6.4, 4.2))
+        fig, ax = plt.subplots(1, 1, figsize=(9.6, 4.2))
         markers = {"GA": "o", "EA": "s", "GJ": "^"}
         for d, entries in sorted(kir.items()):
             color = "tab:blue" if d < 0.015 else "tab:red"
@@ -265,14 +265,18 @@ def figures(kir: dict, lock: list, images: Path, data: Path) -> None:
                     p.get("numerics.axial_stiffness_scale", 1.0) != 1.0
                     and "numerics.shear_stiffness_scale" in p
                 ):
-                    ax.plot(float(p["numerics.shear_stiffness_scale"]), pct, "*", color=color, ms=11,
-                            label=f"GA x 100 and EA x 10, D = {d * 1e3:.1f} mm")  # fmt: skip
+                    ga, ea = (
+                        p["numerics.shear_stiffness_scale"],
+                        p["numerics.axial_stiffness_scale"],
+                    )
+                    ax.plot(float(ga), pct, "*", color=color, ms=11,
+                            label=f"GA x {ga:g} and EA x {ea:g}, D = {d * 1e3:.1f} mm")  # fmt: skip
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xscale("log")
         ax.set_xlabel("stiffness factor (1: the rod)")
         ax.set_ylabel("change of l_h (%), mean of 3 seeds (band: their range)")
         ax.set_title("towards the Kirchhoff rod: GA, EA, GJ one at a time")
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
         fig.tight_layout()
         fig.savefig(images / "kirchhoff.png", dpi=110)
         print(f"wrote {images / 'kirchhoff.png'}")
