@@ -200,6 +200,32 @@ def lockup(data: Path) -> list[tuple[float, float, list[dict[str, str]], list[di
     return out
 
 
+def lockup_elements(data: Path) -> None:
+    """Damping's effect on lock-up at 5 and 2.5 mm elements (D = 12, 14 mm)."""
+    fine = rows(data / "lockup-damping-elements.csv")
+    if not fine:
+        return
+    coarse = rows(data / "lockup-damping.csv")
+    print("\n## lockup-damping-elements: 5 against 2.5 mm elements, 3 seeds\n")
+    print("| D mm | tau (ms) | element (mm) | l_h (m) | l_l first self-contact (m) | l_l tip stop (m) | "
+          "self-contact: damping's change |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
+    for d in sorted({f(r, "D_m") for r in fine}):
+        for el, rs in ((5.0, coarse), (2.5, fine)):
+            base = math.nan
+            for tau in (0.0, 3e-3):
+                g = [r for r in rs if f(r, "D_m") == d
+                     and float(json.loads(r["params"]).get("numerics.material_damping_s", 0.0)) == tau]  # fmt: skip
+                if not g:
+                    continue
+                ls = mean(g, "l_l_self_contact_m")
+                if tau == 0.0:
+                    base = ls
+                change = f"{100 * (ls / base - 1):+.1f} %" if tau > 0 else ""
+                print(f"| {d * 1e3:.1f} | {1e3 * tau:g} | {el:g} | {mean(g, 'l_h_m'):.3f} | {ls:.3f} "
+                      f"({spread(g, 'l_l_self_contact_m')}) | {mean(g, 'l_l_tip_stop_m'):.3f} | {change} |")  # fmt: skip
+
+
 def pinned_lockup(data: Path) -> None:
     """Lock-up at D = 12 mm, pinned, with the imperfection that gives the experiments' l_h."""
     short = _all_rows(data / "lockup-pinned-imperfection.csv")
@@ -346,6 +372,7 @@ def main(argv: list[str]) -> int:
     kir = kirchhoff(data)
     large_clearance(data)
     lock = lockup(data)
+    lockup_elements(data)
     pinned_lockup(data)
     figures(kir, lock, images, data)
     return 0
