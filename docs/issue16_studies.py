@@ -2,8 +2,8 @@
 the Kirchhoff limit), 3 (the force before l_h at large clearance) and 5 (lock-up
 against Eq. 9, with and without material damping), from the results of the
 `kirchhoff`, `kirchhoff-d21`, `large-clearance`, `lockup-damping`,
-`lockup-damping-d6.6`, `lockup-damping-d33.6`, `lockup-pinned-imperfection` and
-`lockup-pinned-imperfection-long` studies (`lockup study NAME --workers 1 --out
+`lockup-damping-d6.6`, `lockup-damping-d33.6`, `lockup-damping-elements`,
+`lockup-pinned-imperfection` and `lockup-pinned-imperfection-long` studies (`lockup study NAME --workers 1 --out
 docs/data/NAME.csv`), and of `imperfection-pipes` and `pinned-pipes` (no
 imperfection) for the force before l_h at every pipe.
 
