@@ -3,7 +3,8 @@ the Kirchhoff limit), 3 (the force before l_h at large clearance) and 5 (lock-up
 against Eq. 9, with and without material damping), from the results of the
 `kirchhoff`, `kirchhoff-d21`, `large-clearance`, `lockup-damping`,
 `lockup-damping-d6.6`, `lockup-damping-d33.6`, `lockup-damping-elements`,
-`lockup-pinned-imperfection` and `lockup-pinned-imperfection-long` studies (`lockup study NAME --workers 1 --out
+`lockup-pinned-imperfection`, `lockup-pinned-imperfection-long` and
+`imperfection-pinned-pipes-damped` studies (`lockup study NAME --workers 1 --out
 docs/data/NAME.csv`), and of `imperfection-pipes` and `pinned-pipes` (no
 imperfection) for the force before l_h at every pipe.
 
@@ -226,6 +227,28 @@ def lockup_elements(data: Path) -> None:
                       f"({spread(g, 'l_l_self_contact_m')}) | {mean(g, 'l_l_tip_stop_m'):.3f} | {change} |")  # fmt: skip
 
 
+def pinned_damped(data: Path) -> None:
+    """The pinned, wavy rod across the pipes: rotary inertia x 4 against tau = 3 ms."""
+    damped = rows(data / "imperfection-pinned-pipes-damped.csv")
+    if not damped:
+        return
+    heavy = [r for r in rows(data / "imperfection-pinned-pipes.csv")
+             if json.loads(r["params"]).get("numerics.imperfection_curvature_1_m") == 5.6]  # fmt: skip
+    print("\n## imperfection-pinned-pipes-damped: pinned, 5.6 1/m rms, 5 seeds: rotary inertia x 4 "
+          "(imperfection-pinned-pipes) against tau = 3 ms\n")  # fmt: skip
+    print("| D mm | x 4: l_h (m) | l_h / Eq. 21 | tau = 3 ms: runs | l_h (m) | range | l_h / Eq. 21 | "
+          "P_h 10 mm before (mN) | Eq. 3 (mN) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    for d in sorted({f(r, "D_m") for r in damped}):
+        a = [r for r in heavy if f(r, "D_m") == d]
+        b = [r for r in damped if f(r, "D_m") == d]
+        lam, eq21 = f(b[0], "lambda_m"), f(b[0], "l_h_bar_eq21")
+        la, lb = mean(a, "l_h_m"), mean(b, "l_h_m")
+        print(f"| {d * 1e3:.1f} | {la:.3f} | {la / lam / eq21:.2f} | {len(b)} | {lb:.3f} | "
+              f"{spread(b, 'l_h_m')} | {lb / lam / eq21:.2f} | {1e3 * mean(b, 'P_h_before_n'):.1f} | "
+              f"{1e3 * f(b[0], 'P_h_theory_n'):.1f} |")  # fmt: skip
+
+
 def pinned_lockup(data: Path) -> None:
     """Lock-up at D = 12 mm, pinned, with the imperfection that gives the experiments' l_h."""
     short = _all_rows(data / "lockup-pinned-imperfection.csv")
@@ -374,6 +397,7 @@ def main(argv: list[str]) -> int:
     lock = lockup(data)
     lockup_elements(data)
     pinned_lockup(data)
+    pinned_damped(data)
     figures(kir, lock, images, data)
     return 0
 
