@@ -42,6 +42,7 @@ from sim.engine.run import Injection, explicit_part
 from sim.engine.stability import choose_dt, step_limit
 from sim.errors import SimulationError
 from sim.events import P_H_HALF_WINDOW_M
+from sim.model import Case
 from sim.study.runner import longest_first, planned_cost
 from sim.study.spec import StudyCase, builtin_specs, load_spec
 
@@ -64,8 +65,17 @@ def binding_limit(sc: StudyCase) -> str:
     return ", ".join(f"{k} {w * w / total:.0%}" for k, w in modes.items())
 
 
+def with_levers(sc: StudyCase, overrides: dict[str, float]) -> Case:
+    """`sc`'s case with the levers: fields of the data model, or
+    `elements_per_lambda` (the resolution, as in the study specs)."""
+    over: dict[str, Any] = dict(overrides)
+    if "elements_per_lambda" in over:
+        over["numerics.element_length_m"] = sc.case.wavelength_m / over.pop("elements_per_lambda")
+    return sc.case.with_overrides(over) if over else sc.case
+
+
 def run_once(sc: StudyCase, overrides: dict[str, float]) -> dict[str, Any]:
-    case = sc.case.with_overrides(overrides)
+    case = with_levers(sc, overrides)
     stop = P_H_HALF_WINDOW_M if sc.stop == "helical" else None
     c0, t0 = time.process_time(), time.perf_counter()
     try:

@@ -459,6 +459,14 @@ class Numerics(Section):
         lo=1,
         hi=1e4,
     )
+    mass_scale: float = num(
+        1.0,
+        "factor on the rod's inertia, translational and rotary, with its weight unchanged "
+        "(mass scaling: > 1 lifts every step limit by its square root; statics unchanged, "
+        "the dynamics slowed as by a faster injection; README, speed of the studies)",
+        lo=1,
+        hi=100,
+    )
     axial_stiffness_scale: float = num(
         1.0,
         "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit); "

@@ -99,6 +99,13 @@ def resting_sink_m(case: Case) -> float:
     return w / k
 
 
+def inertial_mass(case: Case) -> float:
+    """The rod's inertia per length, kg/m: its mass times numerics.mass_scale (the
+    weight stays rho g A). The contact dashpots use it, so that the restitution
+    (Eq. 17) holds whatever the scale."""
+    return case.rod.mass_per_length * case.numerics.mass_scale
+
+
 def build_params(case: Case, dt: float) -> Params:
     """The kernel's parameters for an injection of `case`."""
     rod, num, fr = case.rod, case.numerics, case.friction
@@ -111,7 +118,7 @@ def build_params(case: Case, dt: float) -> Params:
         wall_on=True,
         dr=case.dr_m,
         k_wall=k,
-        c_wall=2 * contact_damping_ratio(num.restitution) * math.sqrt(k * rod.mass_per_length),
+        c_wall=2 * contact_damping_ratio(num.restitution) * math.sqrt(k * inertial_mass(case)),
         line_b=line_contact_compliance(case) if num.contact_law == "line" else 0.0,
         mu_sa=fr.mu_static_axial,
         mu_da=fr.mu_dynamic_axial,
@@ -212,7 +219,7 @@ def self_contact_params(case: Case, dt: float) -> dict[str, Any]:
     return {
         "self_on": True,
         "k_self": k,
-        "c_self": 2 * contact_damping_ratio(num.restitution) * math.sqrt(k * rod.mass_per_length),
+        "c_self": 2 * contact_damping_ratio(num.restitution) * math.sqrt(k * inertial_mass(case)),
         "mu_self": case.friction.mu_rod_on_rod,
         "self_gap": self_contact_gap_elements(rod.diameter_m, case.dr_m, num.element_length_m),
         "skin": SELF_SKIN_FRACTION * rod.diameter_m,
@@ -281,6 +288,7 @@ class Injection:
             imperfection_rms_1_m=num.imperfection_curvature_1_m,
             imperfection_correlation_m=num.imperfection_correlation_m,
             seed=num.seed,
+            mass_scale=num.mass_scale,
         )
         if num.axial_stiffness_scale != 1.0:  # EA alone (the axial-wave step limit)
             props = props._replace(shear_k=props.shear_k * [1, 1, num.axial_stiffness_scale])
@@ -554,6 +562,7 @@ class Injection:
             "imperfection_correlation_m": num.imperfection_correlation_m,
             "material_damping_s": num.material_damping_s,
             "rotary_inertia_scale": num.rotary_inertia_scale,
+            "mass_scale": num.mass_scale,
             "axial_stiffness_scale": num.axial_stiffness_scale,
             "steps": st.it,
             "element_steps": self.element_steps,

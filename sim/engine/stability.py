@@ -10,6 +10,9 @@ Three modes bound the step of the symplectic-Euler integrator (dt < 2 / omega):
   1 / sqrt(numerics.rotary_inertia_scale);
 * the wall's penalty spring on a node, omega_c = sqrt(k / (rho A)).
 
+`numerics.mass_scale` s multiplies all the inertia (not the weight): each omega
+falls as 1 / sqrt(s).
+
 They are combined as dt_crit = 2 / sqrt(omega_ax^2 + omega_sh^2 + omega_c^2),
 then reduced for viscous terms (Kelvin-Voigt damping tau and the contact
 damping C): a damped explicit oscillator is stable for dt < 2 (sqrt(1 + z^2) -
@@ -79,6 +82,9 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
     omega_ax = 2 * c / dx * math.sqrt(case.numerics.axial_stiffness_scale)
     omega_sh = 2 * c_shear / rod.radius_m / math.sqrt(case.numerics.rotary_inertia_scale)
     omega_c = math.sqrt(case.contact_stiffness_n_m2 / rod.mass_per_length)
+    # mass scaling (numerics.mass_scale: all the inertia, not the weight) slows every mode
+    slow = 1 / math.sqrt(case.numerics.mass_scale)
+    omega_ax, omega_sh, omega_c = omega_ax * slow, omega_sh * slow, omega_c * slow
     omega = math.sqrt(omega_ax**2 + omega_sh**2 + omega_c**2)
     zeta = omega * case.numerics.material_damping_s / 2
     zeta += contact_damping_ratio(case.numerics.restitution) * omega_c / omega

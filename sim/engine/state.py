@@ -114,6 +114,7 @@ def rod_props(
     imperfection_rms_1_m: float = 0.0,
     imperfection_correlation_m: float = 0.05,
     seed: int = 0,
+    mass_scale: float = 1.0,
 ) -> RodProps:
     """A uniform rod of `n_elements` elements of `element_length_m` each.
 
@@ -121,7 +122,10 @@ def rod_props(
     (``numerics.rotary_inertia_scale``; 1 is the physical rod). A non-zero
     `imperfection_rms_1_m` adds `imperfection_curvature` (seeded with `seed`) to
     the natural curvature: the rod's stress-free shape is randomly wavy
-    (``numerics.imperfection_curvature_1_m``, ``imperfection_correlation_m``)."""
+    (``numerics.imperfection_curvature_1_m``, ``imperfection_correlation_m``).
+    `mass_scale` (``numerics.mass_scale``) multiplies the inertia, translational
+    (`inv_mass`) and rotary (`inertia`), but not `mass`, which the kernel uses for
+    the weight: statics and the weight stay those of the physical rod."""
     if n_elements < 2:
         raise ValueError(f"n_elements = {n_elements}: allowed range [2, inf)")
     n = n_elements
@@ -139,7 +143,7 @@ def rod_props(
         kappa0[:2] += imperfection_curvature(
             n - 1, element_length_m, imperfection_rms_1_m, imperfection_correlation_m, seed
         )
-    rho = rod.density_kg_m3 * rotary_inertia_scale
+    rho = rod.density_kg_m3 * rotary_inertia_scale * mass_scale
     inertia = np.empty((3, n))
     inertia[0] = rho * rod.second_moment_m4 * l0
     inertia[1] = rho * rod.second_moment_m4 * l0
@@ -157,7 +161,7 @@ def rod_props(
         bend_k=np.array([rod.bending_stiffness, rod.bending_stiffness, rod.torsional_stiffness]),
         inv_l0=1 / l0,
         inv_d0=1 / d0,
-        inv_mass=1 / mass,
+        inv_mass=1 / (mass * mass_scale),
         inv_inertia=1 / inertia,
         inv_imin=1 / inertia.min(axis=0),
     )
