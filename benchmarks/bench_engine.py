@@ -14,8 +14,15 @@
    it (target under 1.5 x the step cost), and with Kelvin-Voigt damping (target
    under 2 x): wall and CPU time, ns per active element-step, the cost ratios.
 
-Run: .venv/bin/python benchmarks/bench_engine.py  (PyElastica: pip install
-pyelastica==1.0.0, the `bench` extra; skipped with a message when missing).
+3. The D = 12 mm case to lock-up, its first self-contact (issue 17: target
+   under 0.5 s warm), today's engine against the step levers of issue 17
+   (`numerics.rotary_inertia_scale`, `numerics.mass_scale`; `--lever` to choose),
+   alternating, best of `--repeats` in CPU time: the ratio and the events of
+   each (l_h, P_h, l_l), with their change (flagged beyond 2 %).
+
+Run: .venv/bin/python benchmarks/bench_engine.py [--only-lockup] [--lever
+numerics.mass_scale=2 ...] (PyElastica: pip install pyelastica==1.0.0, the
+`bench` extra; skipped with a message when missing).
 """
 
 from __future__ import annotations
@@ -121,8 +128,62 @@ def pyelastica(n: int, dt: float, steps: int) -> float | None:
     return statistics.median(times) / (steps * n) * 1e9
 
 
+LEVERS = (
+    "numerics.rotary_inertia_scale=4",
+    "numerics.mass_scale=2",
+    "numerics.mass_scale=4",
+)
+EVENTS = ("l_h_m", "P_h_n", "l_l_self_contact_m")
+
+
+def lockup_part(levers: list[str], repeats: int) -> None:
+    """D = 12 mm to the first self-contact: today's engine and each lever, alternating."""
+    base = DEFAULT.with_overrides({"numerics.self_contact": False})  # stops at first contact
+    cases = {"today's engine": base}
+    for lever in levers:
+        key, value = lever.split("=", 1)
+        cases[lever] = base.with_overrides({key: float(value)})
+    simulate(base.with_overrides({"injection.target_length_m": 0.05}))  # warm the cache
+    cpu: dict[str, float] = {}
+    res = {}
+    for _ in range(repeats):
+        for label, case in cases.items():
+            c0 = time.process_time()
+            res[label] = simulate(case)
+            cpu[label] = min(cpu.get(label, math.inf), time.process_time() - c0)
+    print(f"\nD = 12 mm to lock-up (first self-contact), warm, best of {repeats} (CPU s):")
+    ref = res["today's engine"].events
+    cpu_ref = cpu["today's engine"]
+    for label, r in res.items():
+        ev = r.events
+        change = []
+        for k in EVENTS:
+            a, b = getattr(ref, k), getattr(ev, k)
+            if a is None or b is None:
+                change.append(f"{k} {b if b is None else f'{b:.4f}'}")
+            else:
+                d = b / a - 1
+                flag = " BEYOND 2 %" if abs(d) > 0.02 else ""
+                change.append(f"{k} {b:.4f} ({d:+.1%}{flag})")
+        print(
+            f"  {label:<36} {cpu[label]:.3f} s (x{cpu_ref / cpu[label]:.2f}), "
+            f"{r.metadata['steps']} steps, {ev.stop_reason}: {', '.join(change)}"
+        )
+
+
 def main() -> None:
+    import argparse
+
     from sim.engine import choose_dt
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only-lockup", action="store_true", help="part 3 only")
+    ap.add_argument("--lever", action="append", help=f"key=value (default: {', '.join(LEVERS)})")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    if args.only_lockup:
+        lockup_part(args.lever or list(LEVERS), args.repeats)
+        return
 
     dt = choose_dt(DEFAULT)
     print(f"rod on a frictional support, dt = {dt:.3g} s (this engine's automatic step)")
@@ -186,6 +247,7 @@ def main() -> None:
         f"  self-contact step cost ratio {ns_of[names[1]] / ns_of[names[0]]:.2f} (target 1.5); "
         f"damped / undamped {ns_of[names[2]] / ns_of[names[1]]:.2f} (target 2)"
     )
+    lockup_part(args.lever or list(LEVERS), args.repeats)
 
 
 if __name__ == "__main__":

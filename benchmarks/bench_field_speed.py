@@ -4,11 +4,12 @@ without the levers, measured in the same run, with their events.
 1. Where the time goes: for each case the step, which stability limit binds
    (axial wave, shear-rotation, wall contact), the steps, the active elements
    at the end and the ns per element-step.
-2. The time-step levers, `numerics.axial_stiffness_scale` (EA alone softened,
-   which lifts the axial-wave limit that binds for slender rods) and
-   `numerics.rotary_inertia_scale` (the shear-rotation limit, which binds as much
-   for the thinnest rods): each case is run with the reference (today's engine,
-   both 1) and the levers (`--set`), alternating,
+2. The levers of issue 17 (`--set`, one set per run of this script): the
+   resolution (`elements_per_lambda`, 60 in the spec), `numerics.mass_scale`
+   (all the inertia, not the weight: every step limit rises as its square
+   root), `numerics.rotary_inertia_scale` (the shear-rotation limit, which
+   binds as much as the axial wave for the thinnest rods), `numerics.dt_safety`:
+   each case is run with the reference (today's engine) and the levers, alternating,
    `--repeats` times; best-of CPU and wall times, their ratio, and l_h, P_h,
    l_l of both with the relative change (flagged beyond 2 %).
 3. With `--profile xi_dr:xi_r:length`: that case injected to `length` m,
@@ -25,7 +26,8 @@ without the levers, measured in the same run, with their events.
 The machine is shared: the load average is printed; compare ratios, not times.
 
 Run: .venv/bin/python benchmarks/bench_field_speed.py [--cases 0.01:0.03,0.003:0.03]
-     [--set numerics.axial_stiffness_scale=0.1 ...] [--repeats 2] [--results fig8.results.csv]
+     [--set numerics.mass_scale=4 | --set elements_per_lambda=40 ...] [--repeats 2]
+     [--results fig8.results.csv]
 """
 
 from __future__ import annotations
@@ -176,7 +178,7 @@ def main() -> None:
     )
     ap.add_argument(
         "--set", action="append", default=[], help="a lever, key=value (default: "
-        "numerics.axial_stiffness_scale=0.1)",
+        "numerics.mass_scale=4)",
     )  # fmt: skip
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--results", help="a fig8 results table, for the schedule part")
@@ -184,9 +186,11 @@ def main() -> None:
     ap.add_argument("--profile", help="xi_dr:xi_r:length, e.g. 0.002:0.03:2.0")
     args = ap.parse_args()
     levers = {k: float(v) for k, v in (s.split("=", 1) for s in args.set)}
-    levers = levers or {"numerics.axial_stiffness_scale": 0.1}
+    levers = levers or {"numerics.mass_scale": 4.0}
     print(f"levers: {levers}")
     print(f"load average at start: {os.getloadavg()[0]:.1f} (2 cores)")
+    warm = fig8_case(0.076, 0.03).case.with_overrides({"injection.target_length_m": 0.05})
+    simulate(warm)  # compile / load the kernels before the first timed run
     for item in filter(None, args.cases.split(",")):
         xi_dr, xi_r = (float(s) for s in item.split(":"))
         sc = fig8_case(xi_dr, xi_r)

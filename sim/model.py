@@ -463,17 +463,10 @@ class Numerics(Section):
         1.0,
         "factor on the rod's inertia, translational and rotary, with its weight unchanged "
         "(mass scaling: > 1 lifts every step limit by its square root; statics unchanged, "
-        "the dynamics slowed as by a faster injection; README, speed of the studies)",
+        "the dynamics slowed as by a faster injection); a measurement knob, not a safe "
+        "speed-up: at 4 it moved Fig. 8's l_h by -9 to +3 % (README, speed of the studies)",
         lo=1,
         hi=100,
-    )
-    axial_stiffness_scale: float = num(
-        1.0,
-        "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit); "
-        "a measurement knob, not a safe speed-up: at 0.1 it moved Fig. 8's l_h by +12 to +27 % "
-        "(README, speed of the studies)",
-        lo=0.01,
-        hi=1,
     )
     max_strain: float = num(
         0.5, "blow-up bound on any stretch or shear strain", lo=0, hi=10, lo_open=True

@@ -290,8 +290,6 @@ class Injection:
             seed=num.seed,
             mass_scale=num.mass_scale,
         )
-        if num.axial_stiffness_scale != 1.0:  # EA alone (the axial-wave step limit)
-            props = props._replace(shear_k=props.shear_k * [1, 1, num.axial_stiffness_scale])
         p = make_params(build_params(case, self.dt), **self_contact_params(case, self.dt))
         self.params = p
         self.z_inj = p.z_inj
@@ -563,7 +561,6 @@ class Injection:
             "material_damping_s": num.material_damping_s,
             "rotary_inertia_scale": num.rotary_inertia_scale,
             "mass_scale": num.mass_scale,
-            "axial_stiffness_scale": num.axial_stiffness_scale,
             "steps": st.it,
             "element_steps": self.element_steps,
             "wall_time_s": wall,

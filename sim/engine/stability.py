@@ -2,8 +2,7 @@
 
 Three modes bound the step of the symplectic-Euler integrator (dt < 2 / omega):
 
-* the axial wave across one element, omega_ax = 2 c / dx with c = sqrt(E / rho)
-  (times sqrt(numerics.axial_stiffness_scale), which softens EA alone);
+* the axial wave across one element, omega_ax = 2 c / dx with c = sqrt(E / rho);
 * the shear-rotation mode of one element, omega_sh = 2 c_shear / r with
   c_shear = sqrt(G / rho), independent of dx (it is what blows up first for a
   rod of 100 elements per metre at dt = 0.5 dx / c); it falls as
@@ -79,7 +78,7 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
     dx = case.numerics.element_length_m if element_length_m is None else element_length_m
     c = rod.bar_sound_speed
     c_shear = math.sqrt(rod.shear_modulus / rod.density_kg_m3)
-    omega_ax = 2 * c / dx * math.sqrt(case.numerics.axial_stiffness_scale)
+    omega_ax = 2 * c / dx
     omega_sh = 2 * c_shear / rod.radius_m / math.sqrt(case.numerics.rotary_inertia_scale)
     omega_c = math.sqrt(case.contact_stiffness_n_m2 / rod.mass_per_length)
     # mass scaling (numerics.mass_scale: all the inertia, not the weight) slows every mode
