@@ -8,7 +8,11 @@ without the levers, measured in the same run, with their events.
    resolution (`elements_per_lambda`, 60 in the spec), `numerics.mass_scale`
    (all the inertia, not the weight: every step limit rises as its square
    root), `numerics.rotary_inertia_scale` (the shear-rotation limit, which
-   binds as much as the axial wave for the thinnest rods), `numerics.dt_safety`:
+   binds as much as the axial wave for the thinnest rods), `numerics.dt_safety`,
+   `tip_cut` f (the first-injected part of the rod, where the compression stays
+   below f P_s, Eq. 1, left out and replaced by its sliding friction on the tip:
+   what a reduced model of the straight part would give; lengths printed are
+   of the whole rod):
    each case is run with the reference (today's engine) and the levers, alternating,
    `--repeats` times; best-of CPU and wall times, their ratio, and l_h, P_h,
    l_l of both with the relative change (flagged beyond 2 %).
@@ -39,6 +43,7 @@ import os
 import time
 from typing import Any
 
+from sim.engine import run as engine_run
 from sim.engine import simulate
 from sim.engine.run import Injection, explicit_part
 from sim.engine.stability import choose_dt, step_limit
@@ -47,6 +52,7 @@ from sim.events import P_H_HALF_WINDOW_M
 from sim.model import Case
 from sim.study.runner import longest_first, planned_cost
 from sim.study.spec import StudyCase, builtin_specs, load_spec
+from sim.theory import predict
 
 EVENTS = ("l_h_m", "P_h_n", "l_l_self_contact_m")
 TOLERANCE = 0.02
@@ -67,31 +73,60 @@ def binding_limit(sc: StudyCase) -> str:
     return ", ".join(f"{k} {w * w / total:.0%}" for k, w in modes.items())
 
 
-def with_levers(sc: StudyCase, overrides: dict[str, float]) -> Case:
-    """`sc`'s case with the levers: fields of the data model, or
-    `elements_per_lambda` (the resolution, as in the study specs)."""
+def with_levers(sc: StudyCase, overrides: dict[str, float]) -> tuple[Case, float]:
+    """`sc`'s case with the levers: fields of the data model, `elements_per_lambda`
+    (the resolution, as in the study specs) or `tip_cut` (below); and the length
+    `tip_cut` leaves out, m."""
     over: dict[str, Any] = dict(overrides)
     if "elements_per_lambda" in over:
         over["numerics.element_length_m"] = sc.case.wavelength_m / over.pop("elements_per_lambda")
-    return sc.case.with_overrides(over) if over else sc.case
+    cut = over.pop("tip_cut", 0.0)
+    case = sc.case.with_overrides(over) if over else sc.case
+    l_cut = (
+        cut * predict(case)["P_s"] / (case.friction.mu_dynamic_axial * case.rod.weight_per_length)
+    )
+    return case, l_cut
+
+
+class _CutInjection(Injection):
+    """An injection whose first-injected `l_cut` (the tip end: the least compressed
+    part, which lies straight and slides) is left out and replaced by its sliding
+    friction mu w l_cut, a constant force on the tip (horizontal pipe, the rod
+    sliding forward: a measurement of what a reduced model of that part would give,
+    not a model for lock-up)."""
+
+    l_cut = 0.0
+
+    def __init__(self, case: Case, **kw: Any) -> None:
+        super().__init__(case, **kw)
+        fr = case.friction.mu_dynamic_axial * case.rod.weight_per_length * self.l_cut
+        self.stepper.set(tip_fx=-fr)
 
 
 def run_once(sc: StudyCase, overrides: dict[str, float]) -> dict[str, Any]:
-    case = with_levers(sc, overrides)
+    case, l_cut = with_levers(sc, overrides)
     stop = P_H_HALF_WINDOW_M if sc.stop == "helical" else None
     c0, t0 = time.process_time(), time.perf_counter()
     try:
+        if l_cut > 0:
+            _CutInjection.l_cut = l_cut
+            engine_run.Injection = _CutInjection  # type: ignore[misc]
         res = simulate(case, stop_after_helical_m=stop)
     except SimulationError as exc:  # a blow-up is a result too: printed, compared
         return {"error": str(exc).split(":")[0], "cpu": time.process_time() - c0,
                 "wall": time.perf_counter() - t0}  # fmt: skip
+    finally:
+        engine_run.Injection = Injection  # type: ignore[misc]
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     md = res.metadata
     ev = {k: getattr(res.events, k) for k in EVENTS}
+    for k in ("l_h_m", "l_l_self_contact_m"):  # lengths of the whole rod
+        ev[k] = None if ev[k] is None else ev[k] + l_cut
     return {
         "cpu": cpu, "wall": wall, "dt": choose_dt(explicit_part(case)), "steps": md["steps"],
         "element_steps": md["element_steps"], "ns": cpu * 1e9 / max(1, md["element_steps"]),
-        "l_end": float(res.injected_length_m.max()) if len(res.injected_length_m) else math.nan,
+        "l_end": (float(res.injected_length_m.max()) if len(res.injected_length_m) else math.nan)
+        + l_cut,
         "error": None, **ev,
     }  # fmt: skip
 
