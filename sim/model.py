@@ -464,7 +464,7 @@ class Numerics(Section):
         "factor on the rod's inertia, translational and rotary, with its weight unchanged "
         "(mass scaling: > 1 lifts every step limit by its square root; statics unchanged, "
         "the dynamics slowed as by a faster injection); a measurement knob, not a safe "
-        "speed-up: at 4 it moved Fig. 8's l_h by -9 to +3 % (README, speed of the studies)",
+        "speed-up: at 2-6.25 it moved Fig. 8's l_h by -12 to +8 % (README, speed of the studies)",
         lo=1,
         hi=100,
     )

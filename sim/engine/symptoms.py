@@ -92,7 +92,8 @@ class StepMonitor:
         om = state.om[:2, i0:]
         rot = float(np.sum(props.inertia[:2, i0:] * om * om))
         speed = self.case.injection.speed_m_s
-        scale = float(np.sum(1 / props.inv_mass[i0:])) * speed * speed  # inertial M
+        inertial = float(np.sum(props.mass[i0:])) * self.case.numerics.mass_scale  # M
+        scale = inertial * speed * speed
         x = state.x[:, i0:]
         stretch = np.sqrt(np.sum(np.diff(x, axis=1) ** 2, axis=0)) / props.l0[i0:]
         if t < WARM_UP_S:
