@@ -4,11 +4,16 @@ without the levers, measured in the same run, with their events.
 1. Where the time goes: for each case the step, which stability limit binds
    (axial wave, shear-rotation, wall contact), the steps, the active elements
    at the end and the ns per element-step.
-2. The time-step levers, `numerics.axial_stiffness_scale` (EA alone softened,
-   which lifts the axial-wave limit that binds for slender rods) and
-   `numerics.rotary_inertia_scale` (the shear-rotation limit, which binds as much
-   for the thinnest rods): each case is run with the reference (today's engine,
-   both 1) and the levers (`--set`), alternating,
+2. The levers of issue 17 (`--set`, one set per run of this script): the
+   resolution (`elements_per_lambda`, 60 in the spec), `numerics.mass_scale`
+   (all the inertia, not the weight: every step limit rises as its square
+   root), `numerics.rotary_inertia_scale` (the shear-rotation limit, which
+   binds as much as the axial wave for the thinnest rods), `numerics.dt_safety`,
+   `tip_cut` f (the first-injected part of the rod, where the compression stays
+   below f P_s, Eq. 1, left out and replaced by its sliding friction on the tip:
+   what a reduced model of the straight part would give; lengths printed are
+   of the whole rod):
+   each case is run with the reference (today's engine) and the levers, alternating,
    `--repeats` times; best-of CPU and wall times, their ratio, and l_h, P_h,
    l_l of both with the relative change (flagged beyond 2 %).
 3. With `--profile xi_dr:xi_r:length`: that case injected to `length` m,
@@ -25,7 +30,8 @@ without the levers, measured in the same run, with their events.
 The machine is shared: the load average is printed; compare ratios, not times.
 
 Run: .venv/bin/python benchmarks/bench_field_speed.py [--cases 0.01:0.03,0.003:0.03]
-     [--set numerics.axial_stiffness_scale=0.1 ...] [--repeats 2] [--results fig8.results.csv]
+     [--set numerics.mass_scale=4 | --set elements_per_lambda=40 ...] [--repeats 2]
+     [--results fig8.results.csv]
 """
 
 from __future__ import annotations
@@ -37,13 +43,16 @@ import os
 import time
 from typing import Any
 
+from sim.engine import run as engine_run
 from sim.engine import simulate
 from sim.engine.run import Injection, explicit_part
 from sim.engine.stability import choose_dt, step_limit
 from sim.errors import SimulationError
 from sim.events import P_H_HALF_WINDOW_M
+from sim.model import Case
 from sim.study.runner import longest_first, planned_cost
 from sim.study.spec import StudyCase, builtin_specs, load_spec
+from sim.theory import predict
 
 EVENTS = ("l_h_m", "P_h_n", "l_l_self_contact_m")
 TOLERANCE = 0.02
@@ -64,22 +73,60 @@ def binding_limit(sc: StudyCase) -> str:
     return ", ".join(f"{k} {w * w / total:.0%}" for k, w in modes.items())
 
 
+def with_levers(sc: StudyCase, overrides: dict[str, float]) -> tuple[Case, float]:
+    """`sc`'s case with the levers: fields of the data model, `elements_per_lambda`
+    (the resolution, as in the study specs) or `tip_cut` (below); and the length
+    `tip_cut` leaves out, m."""
+    over: dict[str, Any] = dict(overrides)
+    if "elements_per_lambda" in over:
+        over["numerics.element_length_m"] = sc.case.wavelength_m / over.pop("elements_per_lambda")
+    cut = over.pop("tip_cut", 0.0)
+    case = sc.case.with_overrides(over) if over else sc.case
+    l_cut = (
+        cut * predict(case)["P_s"] / (case.friction.mu_dynamic_axial * case.rod.weight_per_length)
+    )
+    return case, l_cut
+
+
+class _CutInjection(Injection):
+    """An injection whose first-injected `l_cut` (the tip end: the least compressed
+    part, which lies straight and slides) is left out and replaced by its sliding
+    friction mu w l_cut, a constant force on the tip (horizontal pipe, the rod
+    sliding forward: a measurement of what a reduced model of that part would give,
+    not a model for lock-up)."""
+
+    l_cut = 0.0
+
+    def __init__(self, case: Case, **kw: Any) -> None:
+        super().__init__(case, **kw)
+        fr = case.friction.mu_dynamic_axial * case.rod.weight_per_length * self.l_cut
+        self.stepper.set(tip_fx=-fr)
+
+
 def run_once(sc: StudyCase, overrides: dict[str, float]) -> dict[str, Any]:
-    case = sc.case.with_overrides(overrides)
+    case, l_cut = with_levers(sc, overrides)
     stop = P_H_HALF_WINDOW_M if sc.stop == "helical" else None
     c0, t0 = time.process_time(), time.perf_counter()
     try:
+        if l_cut > 0:
+            _CutInjection.l_cut = l_cut
+            engine_run.Injection = _CutInjection  # type: ignore[misc]
         res = simulate(case, stop_after_helical_m=stop)
     except SimulationError as exc:  # a blow-up is a result too: printed, compared
         return {"error": str(exc).split(":")[0], "cpu": time.process_time() - c0,
                 "wall": time.perf_counter() - t0}  # fmt: skip
+    finally:
+        engine_run.Injection = Injection  # type: ignore[misc]
     cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     md = res.metadata
     ev = {k: getattr(res.events, k) for k in EVENTS}
+    for k in ("l_h_m", "l_l_self_contact_m"):  # lengths of the whole rod
+        ev[k] = None if ev[k] is None else ev[k] + l_cut
     return {
         "cpu": cpu, "wall": wall, "dt": choose_dt(explicit_part(case)), "steps": md["steps"],
         "element_steps": md["element_steps"], "ns": cpu * 1e9 / max(1, md["element_steps"]),
-        "l_end": float(res.injected_length_m.max()) if len(res.injected_length_m) else math.nan,
+        "l_end": (float(res.injected_length_m.max()) if len(res.injected_length_m) else math.nan)
+        + l_cut,
         "error": None, **ev,
     }  # fmt: skip
 
@@ -166,7 +213,7 @@ def main() -> None:
     )
     ap.add_argument(
         "--set", action="append", default=[], help="a lever, key=value (default: "
-        "numerics.axial_stiffness_scale=0.1)",
+        "numerics.mass_scale=4)",
     )  # fmt: skip
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--results", help="a fig8 results table, for the schedule part")
@@ -174,9 +221,11 @@ def main() -> None:
     ap.add_argument("--profile", help="xi_dr:xi_r:length, e.g. 0.002:0.03:2.0")
     args = ap.parse_args()
     levers = {k: float(v) for k, v in (s.split("=", 1) for s in args.set)}
-    levers = levers or {"numerics.axial_stiffness_scale": 0.1}
+    levers = levers or {"numerics.mass_scale": 4.0}
     print(f"levers: {levers}")
     print(f"load average at start: {os.getloadavg()[0]:.1f} (2 cores)")
+    warm = fig8_case(0.076, 0.03).case.with_overrides({"injection.target_length_m": 0.05})
+    simulate(warm)  # compile / load the kernels before the first timed run
     for item in filter(None, args.cases.split(",")):
         xi_dr, xi_r = (float(s) for s in item.split(":"))
         sc = fig8_case(xi_dr, xi_r)

@@ -459,13 +459,21 @@ class Numerics(Section):
         lo=1,
         hi=1e4,
     )
+    mass_scale: float = num(
+        1.0,
+        "factor on the rod's inertia, translational and rotary, with its weight unchanged "
+        "(mass scaling: > 1 lifts every step limit by its square root; statics unchanged, "
+        "the dynamics slowed as by a faster injection); a measurement knob, not a safe "
+        "speed-up: at 2-6.25 it moved Fig. 8's l_h by -12 to +8 % (README, speed of the studies)",
+        lo=1,
+        hi=100,
+    )
     axial_stiffness_scale: float = num(
         1.0,
-        "factor on the rod's axial stiffness EA alone (< 1 lifts the axial-wave step limit; "
-        "> 1 towards an inextensible rod, the step shrinks as 1 / sqrt of it); "
-        "a measurement knob, not a safe speed-up: at 0.1 it moved Fig. 8's l_h by +12 to +27 % "
-        "(README, speed of the studies)",
-        lo=0.01,
+        "factor on the rod's axial stiffness EA alone (> 1 towards an inextensible rod, "
+        "the step shrinks as 1 / sqrt of it; softening it to lift the step moved Fig. 8's "
+        "l_h by +12 to +27 %, so it is not allowed: README, speed of the studies)",
+        lo=1,
         hi=1e4,
     )
     shear_stiffness_scale: float = num(

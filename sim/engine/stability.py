@@ -2,13 +2,15 @@
 
 Three modes bound the step of the symplectic-Euler integrator (dt < 2 / omega):
 
-* the axial wave across one element, omega_ax = 2 c / dx with c = sqrt(E / rho)
-  (times sqrt(numerics.axial_stiffness_scale), which softens EA alone);
+* the axial wave across one element, omega_ax = 2 c / dx with c = sqrt(E / rho);
 * the shear-rotation mode of one element, omega_sh = 2 c_shear / r with
   c_shear = sqrt(G / rho), independent of dx (it is what blows up first for a
   rod of 100 elements per metre at dt = 0.5 dx / c); it falls as
   1 / sqrt(numerics.rotary_inertia_scale);
 * the wall's penalty spring on a node, omega_c = sqrt(k / (rho A)).
+
+`numerics.mass_scale` s multiplies all the inertia (not the weight): each omega
+falls as 1 / sqrt(s).
 
 They are combined as dt_crit = 2 / sqrt(omega_ax^2 + omega_sh^2 + omega_c^2),
 then reduced for viscous terms (Kelvin-Voigt damping tau and the contact
@@ -92,7 +94,10 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
         omega2 += (2 * c_shear / dx) ** 2 * num.shear_stiffness_scale
     if num.twist_stiffness_scale > 1.0:
         omega2 += (2 * c_shear / dx) ** 2 * num.twist_stiffness_scale / num.rotary_inertia_scale
-    omega = math.sqrt(omega2)
+    # mass scaling (numerics.mass_scale: all the inertia, not the weight) slows every mode
+    slow = 1 / math.sqrt(num.mass_scale)
+    omega_ax, omega_sh, omega_c = omega_ax * slow, omega_sh * slow, omega_c * slow
+    omega = math.sqrt(omega2) * slow
     zeta = omega * num.material_damping_s / 2
     zeta += contact_damping_ratio(num.restitution) * omega_c / omega
     dt_crit = 2 / omega * (math.sqrt(1 + zeta**2) - zeta)
