@@ -134,8 +134,19 @@ def force_window(
 # ---------------------------------------------------------------------------------------
 
 TIP_STOP_WINDOW_M = 0.03
-TIP_STOP_FRACTION = 0.05
-"""Tip stop: the tip advanced less than 5 % of the last 3 cm injected."""
+TIP_STOP_FRACTION = 0.25
+"""Tip stop: the tip advanced less than a quarter of the last 3 cm injected (section
+5.1: "injection ceases, the tip of the rod stops moving"). Measured on the engine
+(README, *Through lock-up*): once the rod packs at the injector the tip's advance
+per length injected falls within 1-2 cm from 50-100 % to under 20 % and then creeps
+at 0-20 %, more with coarse elements; 5 % caught that creep's end, up to 14 cm after
+the first self-contact with 5 mm elements, and moved 7 % with the resolution, while
+20-30 % catch the fall itself and agree within 0.5 % between 5, 2.5 and 1.25 mm
+elements at D = 18.5 mm. A quarter of 3 cm (7.5 mm) is also well above a tracked
+tip's noise."""
+TIP_STOP_CRITERION = (
+    f"tip advanced < {TIP_STOP_FRACTION:.0%} of the last {TIP_STOP_WINDOW_M * 100:g} cm injected"
+)
 
 
 def tip_stop_length(
@@ -147,8 +158,9 @@ def tip_stop_length(
 ) -> float | None:
     """The experiment's lock-up: the first injected length l > `after_m` at which the
     tip advanced less than `fraction` * `window_m` while the last `window_m` were
-    injected; the start of that window (the moment the tip stopped) is returned.
-    Samples need not be in order of length. None if the tip never stopped."""
+    injected. Returned is the moment the tip stopped: the start of that window plus
+    the tip's advance in it (exact for a tip that moves with the injection and then
+    stops). Samples need not be in order of length. None if the tip never stopped."""
     length = np.asarray(length_m, dtype=np.float64)
     tip = np.asarray(tip_x_m, dtype=np.float64)
     if length.size < 2:
@@ -162,7 +174,8 @@ def tip_stop_length(
     hit = np.flatnonzero(ok & (advance < fraction * window_m))
     if hit.size == 0:
         return None
-    return float(length[hit[0]] - window_m)
+    i = hit[0]
+    return float(length[i] - window_m + min(max(float(advance[i]), 0.0), window_m))
 
 
 # ---------------------------------------------------------------------------------------

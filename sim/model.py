@@ -448,6 +448,16 @@ class Numerics(Section):
     contact_phi: float = num(
         1e-4, "phi: sink under self-weight relative to dr (Table 1)", lo=0, hi=0.1, lo_open=True
     )
+    wall_stiffening: float = num(
+        10.0,
+        "factor on the wall's k beyond the knee penetration (a barrier for the loads past "
+        "lock-up; 1: Eq. 20 throughout)",
+        lo=1,
+        hi=100,
+    )
+    wall_knee_fraction: float = num(
+        0.02, "penetration, relative to d, beyond which the wall stiffens", lo=0, hi=1
+    )
     restitution: float = num(0.1, "coefficient of restitution of wall impacts (Eq. 17)", lo=0, hi=1)
     injector: str = choice(
         "clamped", "injector condition: Eq. 14 clamp, or pinned", ("clamped", "pinned")

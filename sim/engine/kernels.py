@@ -104,6 +104,8 @@ class Params(NamedTuple):
     k_wall: float = 0.0  # contact stiffness k of Eq. 20, N/m^2
     c_wall: float = 0.0  # contact damping C of Eq. 17, N s/m^2
     line_b: float = 0.0  # compliance B of Eq. 16, m^2/N (0: the linear law of Eq. 20)
+    wall_knee: float = math.inf  # penetration beyond which the wall stiffens, m
+    k_wall2: float = 0.0  # the stiffness added beyond it, N/m^2
     mu_sa: float = 0.0  # friction: static / dynamic, axial / lateral
     mu_da: float = 0.0
     mu_sl: float = 0.0
@@ -748,7 +750,8 @@ def _push(f: int, n: int, st: RodState, rod: RodProps, par: Params, scr: Scratch
     nrm = scr.normal[f:]
     wall = (scr.wall_n[0, f:], scr.wall_n[1, f:])
     g = (par.gx, par.gy, par.gz)
-    c = (par.dt, par.dr, par.k_wall, par.c_wall, par.lab_damp, par.line_b)
+    c = (par.dt, par.dr, par.k_wall, par.c_wall, par.lab_damp, par.line_b, par.wall_knee,
+         par.k_wall2)  # fmt: skip
     contact_on = par.wall_on
     if c[5] > 0.0:
         for i in range(n + 1 - f):
@@ -770,12 +773,14 @@ def _push_node(
     nrm: np.ndarray,
     wall: tuple[np.ndarray, np.ndarray],
     g: tuple[float, float, float],
-    c: tuple[float, float, float, float, float, float],
+    c: tuple[float, float, float, float, float, float, float, float],
     contact_on: bool,
     line: bool,
 ) -> None:
-    """`_push` for node i; c = (dt, dr, k, C, lab damping, B); line: Eq. 16."""
-    dt, dr, kc, cc, lab_damp, line_b = c
+    """`_push` for node i; c = (dt, dr, k, C, lab damping, B, knee, k2); line: Eq. 16.
+    Beyond the knee penetration the wall stiffens by k2 (a barrier for the loads
+    past lock-up; Eq. 20 below it)."""
+    dt, dr, kc, cc, lab_damp, line_b, knee, k2 = c
     y = xs[0][i]
     z = xs[1][i]
     rr2 = y * y + z * z
@@ -786,6 +791,7 @@ def _push_node(
     ny = y * irr if inside else 0.0
     nz = z * irr if inside else 0.0
     n_el = line_contact_force(delta, dr, line_b, kc) if line else kc * delta
+    n_el += k2 * max(delta - knee, 0.0)
     nn = (n_el + cc * (vs[1][i] * ny + vs[2][i] * nz)) * len_v[i]  # Eqs. 15, 17
     nn = nn if inside and nn > 0.0 else 0.0
     wall[0][i] = ny

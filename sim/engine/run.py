@@ -66,6 +66,7 @@ from sim.engine.state import (
 from sim.engine.symptoms import StepMonitor
 from sim.errors import ConfigError, SimulationError
 from sim.events import HELICAL_HOLD_CHECKS as TOP_PERSIST_CHECKS  # held over 3 checks
+from sim.events import TIP_STOP_CRITERION
 from sim.model import FRAME_RATE_HZ, G_STANDARD, Case
 
 Progress = bool | Callable[[float], None]
@@ -113,6 +114,8 @@ def build_params(case: Case, dt: float) -> Params:
         k_wall=k,
         c_wall=2 * contact_damping_ratio(num.restitution) * math.sqrt(k * rod.mass_per_length),
         line_b=line_contact_compliance(case) if num.contact_law == "line" else 0.0,
+        wall_knee=num.wall_knee_fraction * rod.diameter_m,
+        k_wall2=(num.wall_stiffening - 1.0) * k,
         mu_sa=fr.mu_static_axial,
         mu_da=fr.mu_dynamic_axial,
         mu_sl=fr.mu_static_lateral,
@@ -563,7 +566,7 @@ class Injection:
             "P_h_before_n": p_before,
             "l_top_first_m": self.l_top_first,
             "helical_criterion": f"free node above z = {num.top_height_fraction:g} dr",
-            "tip_stop_criterion": "tip advanced < 5 % of the last 3 cm injected",
+            "tip_stop_criterion": TIP_STOP_CRITERION,
             "speed_phases": [{"first_sample": k0, "speed_m_s": v} for k0, v in self.phases],
             "self_contact": None
             if self.contact_info is None

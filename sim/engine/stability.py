@@ -8,7 +8,8 @@ Three modes bound the step of the symplectic-Euler integrator (dt < 2 / omega):
   c_shear = sqrt(G / rho), independent of dx (it is what blows up first for a
   rod of 100 elements per metre at dt = 0.5 dx / c); it falls as
   1 / sqrt(numerics.rotary_inertia_scale);
-* the wall's penalty spring on a node, omega_c = sqrt(k / (rho A)).
+* the wall's penalty spring on a node, omega_c = sqrt(k / (rho A)), at the
+  stiffness of its stiff branch beyond the knee (numerics.wall_stiffening x k).
 
 They are combined as dt_crit = 2 / sqrt(omega_ax^2 + omega_sh^2 + omega_c^2),
 then reduced for viscous terms (Kelvin-Voigt damping tau and the contact
@@ -78,7 +79,9 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
     c_shear = math.sqrt(rod.shear_modulus / rod.density_kg_m3)
     omega_ax = 2 * c / dx * math.sqrt(case.numerics.axial_stiffness_scale)
     omega_sh = 2 * c_shear / rod.radius_m / math.sqrt(case.numerics.rotary_inertia_scale)
-    omega_c = math.sqrt(case.contact_stiffness_n_m2 / rod.mass_per_length)
+    # the wall's stiffest branch (beyond the knee, numerics.wall_stiffening x k)
+    k_wall = case.contact_stiffness_n_m2 * case.numerics.wall_stiffening
+    omega_c = math.sqrt(k_wall / rod.mass_per_length)
     omega = math.sqrt(omega_ax**2 + omega_sh**2 + omega_c**2)
     zeta = omega * case.numerics.material_damping_s / 2
     zeta += contact_damping_ratio(case.numerics.restitution) * omega_c / omega
