@@ -149,6 +149,66 @@ def test_candidate_list_holds_every_close_pair():
     assert found == want
 
 
+def pressed_into_wall(delta: float, knee: float, k: float, k2: float) -> float:
+    """The wall's normal force per length on a resting node sunk delta into it
+    (one step from rest, no gravity, no elasticity)."""
+    dr = 4e-3
+    props = rod_props(ROD, 2, L)._replace(shear_k=np.zeros(3), bend_k=np.zeros(3))
+    x = np.array([[0.0, L, 2 * L], [0.0, 0.0, 0.0], [0.0, 0.0, -(dr + delta)]])
+    q = np.repeat(np.eye(3)[:, :, None], 2, axis=2).copy()
+    state = K.RodState(x=x, v=np.zeros((3, 3)), q=q, om=np.zeros((3, 2)))
+    p = make_params(
+        dt=1e-6, mode=K.MODE_FIXED, max_strain=1e9, wall_on=True, dr=dr, k_wall=k,
+        wall_knee=knee, k_wall2=k2, radius=D / 2, el_len=L,
+    )  # fmt: skip
+    s = Stepper(props, state, p, n_out=10)
+    assert s.advance(1) == K.OK
+    return float(s.state.v[2, 2] * props.mass[2] / s.dt / props.node_len[2])
+
+
+def test_wall_stiffens_beyond_its_knee():
+    # Eq. 20 (k delta) up to the knee, k + k2 beyond it; continuous at the knee
+    k, k2, knee = 2e5, 1.8e6, 0.02 * D
+    assert pressed_into_wall(0.5 * knee, knee, k, k2) == pytest.approx(k * 0.5 * knee, rel=1e-9)
+    deep = 3 * knee
+    assert pressed_into_wall(deep, knee, k, k2) == pytest.approx(k * deep + k2 * 2 * knee, rel=1e-9)
+    assert pressed_into_wall(deep, math.inf, k, k2) == pytest.approx(k * deep, rel=1e-9)
+
+
+def test_default_wall_barrier_and_its_step_limit():
+    # the case's knee and stiff branch reach the kernel, and the step limit is
+    # taken at the stiff branch
+    from sim.engine.run import build_params
+    from sim.engine.stability import step_limit
+
+    num = DEFAULT.numerics
+    p = build_params(DEFAULT, 1e-6)
+    k = DEFAULT.contact_stiffness_n_m2
+    assert p.wall_knee == pytest.approx(num.wall_knee_fraction * D)
+    assert p.k_wall2 == pytest.approx((num.wall_stiffening - 1) * k)
+    lim = step_limit(DEFAULT)
+    assert lim.omega_contact == pytest.approx(
+        math.sqrt(num.wall_stiffening * k / ROD.mass_per_length)
+    )
+
+
+def test_zigzag_load_of_the_discretised_rod():
+    # 4 EI / l0^2 (the Voronoi points' bending) in series with GA (the elements'
+    # shear); element_for_load inverts it with its margin
+    from sim.engine.stability import element_for_load, zigzag_load_n
+
+    ga = ROD.shear_modulus * math.pi * ROD.radius_m**2
+    for el in (5e-3, 2.5e-3):
+        bend = 4 * ROD.bending_stiffness / el**2
+        case = DEFAULT.with_overrides({"numerics.element_length_m": el})
+        assert zigzag_load_n(case) == pytest.approx(bend * ga / (bend + ga), rel=1e-12)
+    assert zigzag_load_n(DEFAULT) == pytest.approx(0.777, abs=1e-3)
+    el = element_for_load(DEFAULT, 1.4)
+    assert el is not None
+    assert zigzag_load_n(DEFAULT, el) == pytest.approx(1.5 * 1.4, rel=1e-9)
+    assert element_for_load(DEFAULT, ga) is None  # beyond GA no element is enough
+
+
 def short_straight(length_m: float = 0.3) -> Injection:
     case = DEFAULT.with_overrides({"injection.target_length_m": length_m + 0.05})
     return Injection(case)

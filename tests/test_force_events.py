@@ -89,6 +89,17 @@ def test_tip_stop():
     assert tip_stop_length(l, l) is None
 
 
+def test_tip_stop_through_a_creep():
+    # packed at the injector the tip creeps on at 10-15 % of the injection (the
+    # engine at D = 18.5 mm with 5 mm elements): the stop is where it fell, not
+    # where the creep ends
+    l = np.linspace(0, 1.2, 1201)
+    creep = 0.125 + 0.025 * np.sin(2 * np.pi * l / 0.04)
+    tip = np.where(l < 0.8, l, 0.8 + np.cumsum(np.where(l < 0.8, 0.0, creep)) * 1e-3)
+    assert tip_stop_length(l, tip) == pytest.approx(0.8, abs=5e-3)  # creep: 4 mm late
+    assert tip_stop_length(l, tip, fraction=0.05) is None  # the old 5 % never fired
+
+
 def test_errors():
     with pytest.raises(AnalysisError, match="fewer than 2 states"):
         force_curve(np.arange(3), np.zeros(3), np.array([0]), np.array([0.0]))

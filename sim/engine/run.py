@@ -53,7 +53,13 @@ from sim.engine.events import (
     tip_stop_length,
 )
 from sim.engine.result import Events, SimResult
-from sim.engine.stability import choose_dt, contact_damping_ratio, step_limit
+from sim.engine.stability import (
+    choose_dt,
+    contact_damping_ratio,
+    element_for_load,
+    step_limit,
+    zigzag_load_n,
+)
 from sim.engine.state import (
     SELF_PAIRS_PER_NODE,
     Params,
@@ -180,11 +186,33 @@ def _blow_up(case: Case, stepper: Stepper, status: int, length: float) -> Simula
         else f"strain {stepper.counters.bad_strain[0]:.3g} beyond numerics.max_strain = "
         f"{case.numerics.max_strain:g}"
     )
+    k = stepper.n_samples
+    force = float(np.mean(stepper.out.force[max(0, k - 50) : k])) if k > 0 else 0.0
+    zigzag = zigzag_load_n(case)
+    if force > ZIGZAG_WARN * zigzag:
+        # the discretised rod buckles element by element near the injector
+        finer = element_for_load(case, force)
+        advice = (
+            f"use numerics.element_length_m <= {finer:.2g} m (now {el:g} m)"
+            if finer is not None
+            else "no element length is enough: the load is beyond the rod's shear stiffness GA"
+        )
+        return SimulationError(
+            f"blow-up at t = {stepper.t_s:.4f} s (injected length {length:.3f} m): {what} in "
+            f"{where}, with P = {force:.3g} N at the injector, past {ZIGZAG_WARN:g} x the "
+            f"{zigzag:.3g} N at which a rod of {el * 1e3:g} mm elements buckles element by "
+            f"element; {advice}"
+        )
     return SimulationError(
         f"blow-up at t = {stepper.t_s:.4f} s (injected length {length:.3f} m): {what} in {where}; "
         f"lower numerics.dt_safety (now {case.numerics.dt_safety:g}) or set a smaller "
         f"numerics.dt_s, or a finer numerics.element_length_m (now {el:g} m)"
     )
+
+
+ZIGZAG_WARN = 0.8
+"""A blow-up with P above this fraction of the zig-zag load (`stability.zigzag_load_n`)
+is reported as the discretisation's element-scale buckling."""
 
 
 def _progress_bar(progress: Progress, total_m: float) -> tuple[Callable[[float], None], Any]:

@@ -79,12 +79,13 @@ def step_limit(case: Case, element_length_m: float | None = None) -> StepLimit:
     c_shear = math.sqrt(rod.shear_modulus / rod.density_kg_m3)
     omega_ax = 2 * c / dx * math.sqrt(case.numerics.axial_stiffness_scale)
     omega_sh = 2 * c_shear / rod.radius_m / math.sqrt(case.numerics.rotary_inertia_scale)
-    # the wall's stiffest branch (beyond the knee, numerics.wall_stiffening x k)
-    k_wall = case.contact_stiffness_n_m2 * case.numerics.wall_stiffening
-    omega_c = math.sqrt(k_wall / rod.mass_per_length)
+    # the wall's stiffest branch (beyond the knee, numerics.wall_stiffening x k); its
+    # damping C is the one made for k, so the viscous rate C / 2m = zeta_c omega(k)
+    omega_c0 = math.sqrt(case.contact_stiffness_n_m2 / rod.mass_per_length)
+    omega_c = omega_c0 * math.sqrt(case.numerics.wall_stiffening)
     omega = math.sqrt(omega_ax**2 + omega_sh**2 + omega_c**2)
     zeta = omega * case.numerics.material_damping_s / 2
-    zeta += contact_damping_ratio(case.numerics.restitution) * omega_c / omega
+    zeta += contact_damping_ratio(case.numerics.restitution) * omega_c0 / omega
     dt_crit = 2 / omega * (math.sqrt(1 + zeta**2) - zeta)
     return StepLimit(omega_ax, omega_sh, omega_c, zeta, dt_crit)
 
@@ -105,3 +106,28 @@ def choose_dt(case: Case, element_length_m: float | None = None) -> float:
             "automatic step)"
         )
     return dt
+
+
+def zigzag_load_n(case: Case, element_length_m: float | None = None) -> float:
+    """The compressive force at which the discretised rod buckles element by
+    element (nodes alternating sideways, a mode the smooth rod does not have):
+    the bending of the Voronoi points, 4 EI / l0^2, in series with the shear of
+    the elements, GA. 0.78 N at 5 mm elements, 1.84 N at 2.5 mm, 2.79 N at 1.25 mm
+    for the paper's rod; past lock-up in the narrowest pipe P reaches 1.3-1.5 N."""
+    rod = case.rod
+    el = case.numerics.element_length_m if element_length_m is None else element_length_m
+    bend = 4 * rod.bending_stiffness / el**2
+    shear = rod.shear_modulus * math.pi * rod.radius_m**2
+    return bend * shear / (bend + shear)
+
+
+def element_for_load(case: Case, force_n: float, margin: float = 1.5) -> float | None:
+    """The longest element whose zig-zag load is `margin` x `force_n`, or None when
+    no element length gets there (the load is beyond GA / margin)."""
+    rod = case.rod
+    shear = rod.shear_modulus * math.pi * rod.radius_m**2
+    need = margin * force_n
+    if need >= shear:
+        return None
+    bend = need * shear / (shear - need)  # 4 EI / l0^2
+    return math.sqrt(4 * rod.bending_stiffness / bend)
