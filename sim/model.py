@@ -449,9 +449,9 @@ class Numerics(Section):
         1e-4, "phi: sink under self-weight relative to dr (Table 1)", lo=0, hi=0.1, lo_open=True
     )
     wall_stiffening: float = num(
-        10.0,
+        1.0,
         "factor on the wall's k beyond the knee penetration (a barrier for the loads past "
-        "lock-up; 1: Eq. 20 throughout)",
+        "lock-up; 1, the default: Eq. 20 throughout)",
         lo=1,
         hi=100,
     )
