@@ -309,3 +309,19 @@ def test_pinned_injector_is_a_pivoting_guide():
     mu_w = DEFAULT.friction.mu * DEFAULT.rod.weight_per_length
     sel = np.abs(r.injected_length_m - 0.3) < 0.005
     assert r.force_n[sel].mean() == pytest.approx(mu_w * 0.3, rel=0.03)
+
+
+def test_pinned_guide_holds_a_naturally_curved_rod():
+    # The rod upstream in the guide is straight: its couple G kappa0 on the guide
+    # balances the curved rod's at the exit. Without it the guide spun and the
+    # spurious-rotation monitor stopped this run at its first verdict (l = 0.042 m).
+    case = DEFAULT.with_overrides(
+        {
+            "numerics.injector": "pinned",
+            "rod.natural_curvature_1_m": 4.0,
+            "injection.target_length_m": 0.2,
+        }
+    )
+    run = Injection(case)
+    assert run.advance(1.2, 0.1)  # the monitor judges from 0.317 s on
+    assert run.monitor.max_ratio < 0.1

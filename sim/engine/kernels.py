@@ -512,6 +512,14 @@ def advance(
             for a in range(2):  # to the material frame; no spin (om[2] held)
                 scr.torque[a, i0] += q[a, 0, i0] * t0 + q[a, 1, i0] * t1 + q[a, 2, i0] * t2
             p_now = -(f0 * q[2, 0, i0] + f1 * q[2, 1, i0] + f2 * q[2, 2, i0])
+            if i0 >= 1:
+                # the rod upstream in the guide is held straight (its elements enter
+                # along it): at the guide's upstream Voronoi point theta = 0, so the
+                # naturally curved rod's couple there, G kappa0 (the one `_bend` would
+                # give element j), balances the one at its exit; without it a curved
+                # rod spins the free guide
+                for a in range(2):
+                    scr.torque[a, i0] += rod.bend_k[a] * rod.kappa0[a, i0 - 1]
 
         # --- external forces on free nodes, trial velocities ---------------
         # imperfection (section 4.2): a lateral force on one random free node per
