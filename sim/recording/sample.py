@@ -52,8 +52,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--replace", action="store_true", help="replace an existing file")
     args = parser.parse_args(argv)
     if args.replace and args.out.exists():
-        args.out.unlink()
-    path = make_sample(args.out)
+        # the new sample is made beside the old one, which is replaced only once it exists
+        from sim.recording.files import free_name
+
+        new = make_sample(free_name(args.out))
+        path = new.replace(args.out)
+    else:
+        path = make_sample(args.out)
     print(f"{path} ({path.stat().st_size / 1e6:.2f} MB)")
     return 0
 
