@@ -105,6 +105,15 @@ class Acquisition:
                 jpeg_quality=jpeg_quality,
                 on_drop=self._on_drop,
             )
+        self.top_camera: CameraThread | None = None
+        if devices.top_camera is not None:  # a two-camera rig's top camera
+            self.top_camera = CameraThread(
+                devices.top_camera,
+                camera_fps,
+                self._on_top_frame,
+                jpeg_quality=jpeg_quality,
+                on_drop=self._on_top_drop,
+            )
         drv = self.injector.driver
         drv.on_alarm = self._on_alarm
         drv.on_link_lost = self._on_fault
@@ -114,15 +123,18 @@ class Acquisition:
         self.loadcell.start(self._on_batch, self._on_fault)
         self._poller.start()
         self._watch.start()
-        if self.camera is not None:
-            self.camera.start()
+        for cam in (self.camera, self.top_camera):
+            if cam is not None:
+                cam.start()
 
     def stop(self) -> None:
         self._stop.set()
-        if self.devices.camera is not None:
-            self.devices.camera.close()
-        if self.camera is not None:
-            self.camera.stop()
+        for device in (self.devices.camera, self.devices.top_camera):
+            if device is not None:
+                device.close()
+        for cam in (self.camera, self.top_camera):
+            if cam is not None:
+                cam.stop()
         self._poller.join(2.0)
         self._watch.join(2.0)
         self.loadcell.stop()
@@ -336,14 +348,22 @@ class Acquisition:
     def _on_drop(self, frame: Frame, missing: int) -> None:
         self.record_fault(f"camera: {missing} frames dropped before this one", missing, frame.t_ns)
 
+    def _on_top_frame(self, frame: Frame, jpeg: bytes) -> None:
+        self.writer.frame(frame.t_ns, jpeg, frame.sequence, frame.device_t_ns, "top_frames")
+
+    def _on_top_drop(self, frame: Frame, missing: int) -> None:
+        text = f"top camera: {missing} frames dropped before this one"
+        self.record_fault(text, missing, frame.t_ns)
+
     # -- checks ----------------------------------------------------------------------------
     def raise_fault(self) -> None:
         if self.fault is not None:
             raise self.fault
-        if self.camera is not None and self.camera.error is not None:
-            err = self.camera.error
-            self._hold()
-            raise RigError(f"camera failed: {err}") from err
+        for name, cam in (("camera", self.camera), ("top camera", self.top_camera)):
+            if cam is not None and cam.error is not None:
+                err = cam.error
+                self._hold()
+                raise RigError(f"{name} failed: {err}") from err
 
     def sync_report(self) -> dict[str, str]:
         """The achieved synchronisation, for the recording's metadata and the console."""
@@ -360,6 +380,9 @@ class Acquisition:
             if len(lag):  # how late the host grabbed frames (their stamps are the device's)
                 out["camera_grab_lag_p50_ms"] = f"{np.percentile(lag, 50) * 1e-6:.4g}"
                 out["camera_grab_lag_p99_ms"] = f"{np.percentile(lag, 99) * 1e-6:.4g}"
+        if self.top_camera is not None:
+            out["top_camera_frames"] = str(self.top_camera.drops.frames)
+            out["top_camera_dropped"] = str(self.top_camera.drops.dropped)
         out["fault_events"] = str(self.fault_events)
         out |= {
             f"daq_{k}": str(v)

@@ -252,6 +252,55 @@ class CameraConfig(Section):
     view: str = choice("top", "the camera's view of the pipe (paper: top)", ("top", "side"))
     field_start_m: float = num(0.0, "x of the first filmed column", lo=-1, hi=10)
     field_length_m: float = num(0.30, "length of pipe in view", lo=0, lo_open=True, hi=10)
+    top_camera: bool = field(
+        default=False,
+        metadata={
+            "doc": "a second camera films the same field from the top (view must then be "
+            "side): recorded on /camera/top/image, for the 3-D centreline (analysis.stereo)"
+        },
+    )
+    top_source: str = text("1", "the top camera's OpenCV source (real hardware)")
+    optics: str = choice(
+        "ideal",
+        "how the virtual rig draws its frames: ideal (sim.camera's idealised picture), glass "
+        "(sim.optics' physically based picture, tabulated: real time) or glass_rays "
+        "(sim.optics ray by ray each frame: exact, far slower than real time)",
+        ("ideal", "glass", "glass_rays"),
+    )
+    optics_effect: str = text(
+        "fresnel", "with optics = glass(_rays): the effect of sim.optics.EFFECTS to draw"
+    )
+    optics_strength: int = num(1, "the effect's strength (1 = weakest)", lo=1, hi=3)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.top_camera and self.view != "side":
+            raise ConfigError(
+                f"camera.view = {self.view!r}: with camera.top_camera = true the first camera "
+                "is the side camera (view = 'side')"
+            )
+        if self.optics != "ideal":
+            from sim.optics import EFFECTS
+
+            if self.optics_effect not in EFFECTS:
+                raise ConfigError(
+                    f"camera.optics_effect = {self.optics_effect!r}: allowed values "
+                    f"{', '.join(EFFECTS)}"
+                )
+            n = len(EFFECTS[self.optics_effect])
+            if self.optics_strength > n:
+                raise ConfigError(
+                    f"camera.optics_strength = {self.optics_strength!r}: allowed range [1, {n}] "
+                    f"for {self.optics_effect}"
+                )
+
+    def optics_model(self) -> Any:
+        """The `sim.optics.Optics` of optics_effect at optics_strength (None: ideal)."""
+        if self.optics == "ideal":
+            return None
+        from sim.optics import EFFECTS
+
+        return EFFECTS[self.optics_effect][self.optics_strength - 1]
 
 
 @dataclass(frozen=True)

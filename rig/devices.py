@@ -41,6 +41,8 @@ class RigDevices:
     """Objects with `subscribe(fn)` delivering notices (t_ns, kind, text, value, fatal) that
     the protocol records as events, e.g. the live twin's lag (rig.live_twin.Notice)."""
     kinds: dict[str, str] = field(default_factory=dict)  # device -> real | emulated | virtual
+    top_camera: Camera | None = None
+    """A two-camera rig's second camera, filming from the top (camera.top_camera)."""
 
     def describe(self) -> dict[str, dict[str, str]]:
         """What `lockup rig check` prints and the recording stores."""
@@ -71,6 +73,8 @@ class RigDevices:
         }
         if self.camera is not None:
             out["camera"] = self.camera.describe()
+        if self.top_camera is not None:
+            out["camera_top"] = self.top_camera.describe()
         return out
 
     def close(self) -> None:
@@ -78,9 +82,10 @@ class RigDevices:
             self.loadcell.close()
         with contextlib.suppress(Exception):
             self.injector.driver.close()
-        if self.camera is not None:
-            with contextlib.suppress(Exception):
-                self.camera.close()
+        for cam in (self.camera, self.top_camera):
+            if cam is not None:
+                with contextlib.suppress(Exception):
+                    cam.close()
         for close in reversed(self.closers):
             with contextlib.suppress(Exception):
                 close()
@@ -104,8 +109,9 @@ def connect(
     loadcell_port: serial.SerialBase,
     camera: Camera | None,
     source: str,
+    top_camera: Camera | None = None,
 ) -> RigDevices:
-    """Drivers on already-open transports: handshakes, GRBL settings, camera open."""
+    """Drivers on already-open transports: handshakes, GRBL settings, cameras open."""
     driver = GrblDriver(injector_port, clock, response_timeout_s=config.injector.response_timeout_s)
     lc = config.loadcell
     daq = DaqLoadCell(
@@ -116,6 +122,7 @@ def connect(
         stall_timeout_s=lc.stall_timeout_s,
     )
     devices = RigDevices(clock, GrblInjector(driver, config.injector), daq, camera, source)
+    devices.top_camera = top_camera
     try:
         driver.connect()
         if config.injector.write_settings:
@@ -123,17 +130,24 @@ def connect(
         daq.handshake()
         if camera is not None:
             camera.open()
+        if top_camera is not None:
+            top_camera.open()
     except BaseException:
         devices.close()
         raise
     return devices
 
 
-def open_camera(config: RigConfig, clock: Clock) -> Camera:
-    """The real camera named by camera.source (opened by `connect`)."""
+def open_camera(config: RigConfig, clock: Clock, *, top: bool = False) -> Camera:
+    """The real camera named by camera.source, or with top=True the top camera named by
+    camera.top_source (opened by `connect`)."""
     cam = config.camera
     return OpenCvCamera(
-        cam.source, clock, width_px=cam.width_px, height_px=cam.height_px, fps=cam.fps
+        cam.top_source if top else cam.source,
+        clock,
+        width_px=cam.width_px,
+        height_px=cam.height_px,
+        fps=cam.fps,
     )
 
 
@@ -153,7 +167,8 @@ def open_devices(config: RigConfig, clock: Clock) -> RigDevices:
         inj.close()
         raise
     camera = open_camera(config, clock) if config.camera.enabled else None
-    return connect(config, clock, inj, daq, camera, "rig")
+    top = open_camera(config, clock, top=True) if camera and config.camera.top_camera else None
+    return connect(config, clock, inj, daq, camera, "rig", top)
 
 
 DeviceFactory = Callable[[RigConfig, Clock], RigDevices]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import array
 import collections
 import contextlib
+import functools
 import math
 import threading
 import time
@@ -471,6 +472,77 @@ class FrameRenderer:
         return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
+class GlassFrameRenderer:
+    """`sim.optics`' physically based picture for the live twin: tabulated
+    (`sim.optics_table.GlassRenderer`, a few ms a frame) or, with `rays=True`, traced ray
+    by ray each frame (`sim.optics.render`: exact, 0.2-0.5 s a 1280x256 frame)."""
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        rod_diameter_m: float,
+        optics: Any,
+        seed: int = 0,
+        *,
+        rays: bool = False,
+    ) -> None:
+        self.camera = camera
+        self.d = rod_diameter_m
+        self.optics = optics
+        self.rays = rays
+        self.rng = np.random.default_rng(seed)
+        if rays:
+            from sim import optics as O
+
+            self._scene = O.make_scene(camera, optics)
+            self._render_rays = O.render
+        else:
+            self._table = glass_renderer(camera, optics, rod_diameter_m)
+
+    def render(self, centreline_m: np.ndarray | None) -> np.ndarray:
+        """A camera frame (uint8) of the rod's centreline (None: the empty pipe)."""
+        nodes = None if centreline_m is None else visible_nodes(centreline_m)
+        if self.rays:
+            return self._render_rays(self._scene, nodes, self.d, self.rng)
+        return self._table.render(nodes, self.rng)
+
+
+@functools.lru_cache(maxsize=4)
+def glass_renderer(camera: CameraModel, optics: Any, rod_diameter_m: float) -> Any:
+    """The tabulated renderer of one camera and optics (built once per process: 1-7 s)."""
+    from sim.optics_table import GlassRenderer
+
+    return GlassRenderer(camera, optics, rod_diameter_m)
+
+
+def frame_renderer(
+    camera: CameraModel,
+    rod_diameter_m: float,
+    seed: int = 0,
+    *,
+    optics: str = "ideal",
+    optics_model: Any = None,
+) -> FrameRenderer | GlassFrameRenderer:
+    """The renderer of `camera.optics`: "ideal" (`FrameRenderer`), "glass" (tabulated
+    `sim.optics`) or "glass_rays" (`sim.optics` ray by ray)."""
+    if optics == "ideal":
+        return FrameRenderer(camera, rod_diameter_m, seed)
+    if optics_model is None:
+        from sim.optics import BASE
+
+        optics_model = BASE
+    if optics in ("glass", "glass_rays"):
+        return GlassFrameRenderer(
+            camera, rod_diameter_m, optics_model, seed, rays=optics == "glass_rays"
+        )
+    raise ValueError(f"optics = {optics!r}: allowed values ideal, glass, glass_rays")
+
+
+def wall_contact(centreline_m: np.ndarray, case: Case) -> np.ndarray:
+    """Per node: the rod's axis within 2 % of dr of the wall (touching it)."""
+    return np.hypot(centreline_m[1], centreline_m[2]) >= 0.98 * case.dr_m
+
+
 # -- the live twin ----------------------------------------------------------------------
 class LiveTwin:
     """The engine running beside the test: the emulators' `ForcePhysics` and `FramePhysics`.
@@ -491,11 +563,19 @@ class LiveTwin:
         seed: int = 0,
         max_real_time_factor: float | None = None,
         wait_timeout_s: float = 30.0,
+        top_camera: CameraModel | None = None,
+        optics: str = "ideal",
+        optics_model: Any = None,
     ) -> None:
         self.case = case
         self.clock = clock
         self.camera = camera
-        self.renderer = FrameRenderer(camera, case.rod.diameter_m, seed) if camera else None
+        self.top_camera = top_camera
+        d = case.rod.diameter_m
+        kw = {"optics": optics, "optics_model": optics_model}
+        self.renderer = frame_renderer(camera, d, seed, **kw) if camera else None
+        self.top_renderer = frame_renderer(top_camera, d, seed + 1, **kw) if top_camera else None
+        self._shape_subscribers: list[Callable[[int, np.ndarray, np.ndarray, float], None]] = []
         self.max_rtf = max_real_time_factor
         self.wait_timeout_s = wait_timeout_s
         self.core: TwinCore | None = None
@@ -528,8 +608,9 @@ class LiveTwin:
         thread from the clock's current time."""
         warm = make_engine(self.case)
         warm.advance(warm.chunk_end_s(GRID_NS * 1e-9), warm.l_start_m)
-        if self.renderer is not None:
-            self.renderer.render(warm.centreline())
+        for renderer in (self.renderer, self.top_renderer):
+            if renderer is not None:
+                renderer.render(warm.centreline())
         self.motion = motion
         self.core = TwinCore(self.case, self.clock.now_ns(), lock=self._cond)
         self._thread = threading.Thread(target=self._loop, name="live-twin", daemon=True)
@@ -548,6 +629,12 @@ class LiveTwin:
             self._subscribers.append(fn)
         for n in past:
             fn(n)
+
+    def subscribe_shapes(self, fn: Callable[[int, np.ndarray, np.ndarray, float], None]) -> None:
+        """`fn(t_ns, centreline, wall contact, injected length)` for the rod each camera
+        frame shows, at the frame's exposure time (the recording's /rod/shape)."""
+        with self._cond:
+            self._shape_subscribers.append(fn)
 
     def _notify(self, notice: Notice) -> None:
         with self._cond:
@@ -698,7 +785,19 @@ class LiveTwin:
             return p
 
     def frame(self, t_ns: int, injected_length_m: float) -> np.ndarray | None:
-        if self.renderer is None:
+        """The camera's picture at t (and the rod's shape to the shape subscribers)."""
+        return self._frame(t_ns, self.renderer, shapes=True)
+
+    def frame_top(self, t_ns: int, injected_length_m: float) -> np.ndarray | None:
+        """The top camera's picture at t (a two-camera rig)."""
+        return self._frame(t_ns, self.top_renderer, shapes=False)
+
+    def top_physics(self) -> TopView:
+        """The top camera's `FramePhysics`."""
+        return TopView(self)
+
+    def _frame(self, t_ns: int, renderer: Any, *, shapes: bool) -> np.ndarray | None:
+        if renderer is None:
             return None
         with self._cond:
             core = self._wait_for(t_ns)
@@ -716,4 +815,19 @@ class LiveTwin:
                 )
             self._frames_missed += 1
             return None
-        return self.renderer.render(x)
+        if shapes and x is not None and self._shape_subscribers and self.motion is not None:
+            length = float(self.motion.length_m(t_ns))
+            for fn in list(self._shape_subscribers):
+                with contextlib.suppress(Exception):
+                    fn(t_ns, x, wall_contact(x, self.case), length)
+        return renderer.render(x)
+
+
+@dataclass(frozen=True)
+class TopView:
+    """The live twin's top camera as a `FramePhysics` (for the top camera's emulator)."""
+
+    twin: LiveTwin
+
+    def frame(self, t_ns: int, injected_length_m: float) -> np.ndarray | None:
+        return self.twin.frame_top(t_ns, injected_length_m)

@@ -194,6 +194,14 @@ class ProtocolRun:
                 "pipe_inner_diameter_m": f"{case.pipe.inner_diameter_m:g}",
             },
         }
+        if "camera_top" in described:
+            meta[channels.METADATA_CAMERA_TOP] = {
+                **described["camera_top"],
+                "view": "top",
+                "field_start_m": f"{self.config.camera.field_start_m:g}",
+                "field_length_m": f"{self.config.camera.field_length_m:g}",
+                "pipe_inner_diameter_m": f"{case.pipe.inner_diameter_m:g}",
+            }
         attachments = {
             "case.toml": case.to_toml().encode(),
             "rig.toml": self.config.to_toml().encode(),
@@ -211,6 +219,11 @@ class ProtocolRun:
         self.operator.show(notice.text)
         if notice.fatal and self.acq is not None:
             self.acq._on_fault(RigError(notice.text))
+
+    def _on_shape(self, t_ns: int, centreline_m: Any, contact: Any, length_m: float) -> None:
+        """The virtual rig's rod at a frame's exposure (/rod/shape: the truth its frames show)."""
+        with contextlib.suppress(Exception):
+            self.writer.rod(t_ns, centreline_m, contact, length_m)
 
     def _stall_distance_m(self) -> float | None:
         """The unmonitored-motion limit of the load-cell watchdog (`loadcell.stall_distance_m`);
@@ -242,6 +255,9 @@ class ProtocolRun:
         )
         for source in self.devices.notice_sources:
             source.subscribe(self._on_notice)
+            shapes = getattr(source, "subscribe_shapes", None)
+            if shapes is not None:  # the virtual rig's simulated rod, at each frame's time
+                shapes(self._on_shape)
         reason: str | None = None
         try:
             self.acq.start()

@@ -53,12 +53,13 @@ def simulate_for(config: RigConfig, *, progress: bool = False) -> SimResult:
     return simulate(rig_case(config), progress=progress)
 
 
-def camera_for(config: RigConfig) -> CameraModel:
-    """The shared camera model placed as the rig's camera is configured."""
+def camera_for(config: RigConfig, *, top: bool = False) -> CameraModel:
+    """The shared camera model placed as the rig's camera is configured (top=True: the
+    two-camera rig's top camera, same field and sensor, looking down)."""
     cam = config.camera
     return CameraModel.for_case(
         config.case,
-        view=cam.view,
+        view="top" if top else cam.view,
         width_px=cam.width_px,
         height_px=cam.height_px,
         field_start_m=cam.field_start_m,
@@ -197,9 +198,18 @@ def open_live_rig(
     with `ReportedMotion(devices.injector.driver, master_axis)` the same way)."""
     from rig.emulators.rig import open_emulated_devices
 
-    camera = camera_for(config) if config.camera.enabled else None
+    cam = config.camera
+    camera = camera_for(config) if cam.enabled else None
+    top = camera_for(config, top=True) if cam.enabled and cam.top_camera else None
     twin = LiveTwin(
-        rig_case(config), clock, camera, seed=seed, max_real_time_factor=max_real_time_factor
+        rig_case(config),
+        clock,
+        camera,
+        seed=seed,
+        max_real_time_factor=max_real_time_factor,
+        top_camera=top,
+        optics=cam.optics,
+        optics_model=cam.optics_model(),
     )
     emu = open_emulated_devices(
         config, clock, twin, source="virtual-rig", resolution_n=LOADCELL_RESOLUTION_N, seed=seed

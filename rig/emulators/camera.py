@@ -7,7 +7,9 @@ give it its own epoch and rate, as a real camera's has (`true_t_ns` maps a
 device stamp back to the rig time of the exposure, for tests). The picture comes
 from `physics.frame(t, injected_length)` or, without one, a synthetic view of
 an empty pipe. `drop(n)` loses the next n frames (the sequence counter still
-advances, as a real camera's would).
+advances, as a real camera's would). A camera given `trigger` (another emulated
+camera, opened first) exposes at the same instants, as two cameras on one
+hardware trigger do (the two-camera rig's side and top cameras).
 """
 
 from __future__ import annotations
@@ -34,7 +36,10 @@ class EmulatedCamera:
         height_px: int = 64,
         clock_offset_ns: int = 0,
         drift_ppm: float = 0.0,
+        trigger: EmulatedCamera | None = None,
     ) -> None:
+        self.trigger = trigger
+        self._opened = False
         self.clock = clock
         self.clock_offset_ns = clock_offset_ns
         self.drift = drift_ppm * 1e-6
@@ -62,8 +67,12 @@ class EmulatedCamera:
             self._drop += n
 
     def open(self) -> None:
-        self._t0_ns = self.clock.now_ns()
+        if self.trigger is not None and self.trigger._opened:
+            self._t0_ns = self.trigger._t0_ns
+        else:
+            self._t0_ns = self.clock.now_ns()
         self._index = 0
+        self._opened = True
 
     def device_t_ns(self, rig_t_ns: int) -> int:
         """The camera clock's reading at rig time t."""

@@ -35,6 +35,7 @@ class EmulatedRig:
     grbl: GrblEmulator
     daq: DaqEmulator
     camera: EmulatedCamera | None
+    top_camera: EmulatedCamera | None = None
 
     def close(self) -> None:
         self.devices.close()
@@ -70,6 +71,7 @@ def _camera_emulator(
     physics: Any,
     length_source: Callable[[int], float],
     size_px: tuple[int, int] | None,
+    trigger: EmulatedCamera | None = None,
 ) -> EmulatedCamera:
     w, h = size_px or (config.camera.width_px, config.camera.height_px)
     return EmulatedCamera(
@@ -79,7 +81,15 @@ def _camera_emulator(
         fps=config.camera.fps,
         width_px=w,
         height_px=h,
+        trigger=trigger,
     )
+
+
+def _top_physics(physics: Any) -> Any:
+    """The top camera's picture: the physics' top view where it has one (the live twin),
+    else the emulator's synthetic empty pipe."""
+    top = getattr(physics, "top_physics", None)
+    return top() if top is not None else None
 
 
 def open_emulated_devices(
@@ -115,11 +125,16 @@ def open_emulated_devices(
         resolution_n=resolution_n,
         seed=seed,
     )
-    camera = None
+    camera = top = None
     if config.camera.enabled:
         camera = _camera_emulator(
             config, clock, physics, grbl.length_source(master), camera_size_px
         )
+        if config.camera.top_camera:  # on the side camera's trigger
+            top = _camera_emulator(
+                config, clock, _top_physics(physics), grbl.length_source(master),
+                camera_size_px, trigger=camera,
+            )  # fmt: skip
     try:
         devices = connect(
             config,
@@ -128,12 +143,13 @@ def open_emulated_devices(
             dport.open_host(config.loadcell.baud),
             camera,
             source,
+            top,
         )
     except BaseException:
         grbl.close()
         daq.close()
         raise
-    return EmulatedRig(devices, grbl, daq, camera)
+    return EmulatedRig(devices, grbl, daq, camera, top)
 
 
 class ReportedLength:
@@ -220,13 +236,20 @@ def open_chosen_devices(
             closers.append(daq.close)
             loadcell_port = dport.open_host(config.loadcell.baud)
         camera: Any = None
+        top: Any = None
         if config.camera.enabled:
             if kinds["camera"] == "real":
                 camera = open_camera(config, clock)
+                if config.camera.top_camera:
+                    top = open_camera(config, clock, top=True)
             else:
                 camera = _camera_emulator(
                     config, clock, physics_for(kinds["camera"]), length, camera_size_px
                 )
+                if config.camera.top_camera:  # (the playback draws no top view)
+                    top = _camera_emulator(
+                        config, clock, None, length, camera_size_px, trigger=camera
+                    )
     except BaseException:
         for close in closers:
             close()
@@ -238,7 +261,7 @@ def open_chosen_devices(
     else:
         source = "emulated"
     try:
-        devices = connect(config, clock, injector_port, loadcell_port, camera, source)
+        devices = connect(config, clock, injector_port, loadcell_port, camera, source, top)
     except BaseException:
         for close in closers:
             close()

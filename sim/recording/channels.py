@@ -10,6 +10,7 @@ protobuf-encoded (rerun and Foxglove decode protobuf; frames are
     /loadcell/force   lockup.v1.ForceBatch         1 kHz       first sample's t_ns
     /injector/state   lockup.v1.InjectorState      ~100 Hz     t_ns
     /camera/image     foxglove.CompressedImage     59.94 fps   t_ns (host arrival)
+    /camera/top/image foxglove.CompressedImage     59.94 fps   t_ns (a second camera, top view)
     /rod/shape        lockup.v1.RodShape           59.94 Hz    t_ns
     /events           lockup.v1.Event              sporadic    t_ns
 
@@ -19,7 +20,9 @@ timestamp (equal to log_time when the camera gives none).
 
 Metadata records: "case" (the Case flattened to section.field -> str, plus
 "toml"), "run" (source, software_version, wall_time_offset_ns, format, ...),
-"calibration", "camera"; the attachment "case.toml" holds the case file.
+"calibration", "camera" (the camera of /camera/image: its view, field, ...) and,
+for a two-camera rig, "camera_top" (the camera of /camera/top/image, view "top"; the
+first camera is then the side view); the attachment "case.toml" holds the case file.
 """
 
 from __future__ import annotations
@@ -112,6 +115,16 @@ FRAMES = ChannelSpec(
     FRAME_RATE_HZ,
     chunk_group="frames",
 )
+TOP_FRAMES = ChannelSpec(
+    "top_frames",
+    "/camera/top/image",
+    CompressedImage,
+    "frames of the second camera, filming the pipe from the top, as JPEG",
+    FRAME_RATE_HZ,
+    chunk_group="frames",
+)
+FRAME_CHANNELS: tuple[str, ...] = ("frames", "top_frames")
+"""Keys of the channels that carry camera frames."""
 ROD = ChannelSpec(
     "rod",
     "/rod/shape",
@@ -128,7 +141,7 @@ EVENTS = ChannelSpec(
     None,
 )
 
-CHANNELS: tuple[ChannelSpec, ...] = (FORCE, INJECTOR, FRAMES, ROD, EVENTS)
+CHANNELS: tuple[ChannelSpec, ...] = (FORCE, INJECTOR, FRAMES, TOP_FRAMES, ROD, EVENTS)
 BY_TOPIC: dict[str, ChannelSpec] = {c.topic: c for c in CHANNELS}
 BY_KEY: dict[str, ChannelSpec] = {c.key: c for c in CHANNELS}
 
@@ -156,6 +169,7 @@ METADATA_CASE = "case"
 METADATA_RUN = "run"
 METADATA_CALIBRATION = "calibration"
 METADATA_CAMERA = "camera"
+METADATA_CAMERA_TOP = "camera_top"
 METADATA_INTERRUPTED = "interrupted"
 """Written when a recording did not finish (Ctrl-C, SIGTERM, a failed run): it
 stays NAME.part; keys reason, complete ("false"), wall_time_ns, note."""

@@ -349,12 +349,21 @@ class RecordingReader:
         return length_at(t_ns, ts, ls)
 
     def frames(
-        self, t0_ns: int | None = None, t1_ns: int | None = None, decode: bool = True
+        self,
+        t0_ns: int | None = None,
+        t1_ns: int | None = None,
+        decode: bool = True,
+        channel: str = "frames",
     ) -> Iterator[Frame]:
-        """Camera frames with t0_ns <= t_ns < t1_ns; pixels decoded unless decode=False."""
+        """Camera frames with t0_ns <= t_ns < t1_ns; pixels decoded unless decode=False.
+        `channel`: "frames" (the camera) or "top_frames" (a two-camera rig's top camera)."""
         import cv2
 
-        for message, m in self._decoded(ch.FRAMES, t0_ns, t1_ns):
+        if channel not in ch.FRAME_CHANNELS:
+            raise RecordingError(
+                f"frame channel {channel!r}: allowed values {', '.join(ch.FRAME_CHANNELS)}"
+            )
+        for message, m in self._decoded(ch.BY_KEY[channel], t0_ns, t1_ns):
             jpeg = bytes(m.data)
             image = None
             if decode:

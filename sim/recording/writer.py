@@ -193,13 +193,25 @@ class RecordingWriter:
             ),
         )
 
-    def frame(self, t_ns: int, jpeg: bytes, sequence: int, device_t_ns: int | None = None) -> None:
-        """A JPEG camera frame that reached the host at t_ns."""
+    def frame(
+        self,
+        t_ns: int,
+        jpeg: bytes,
+        sequence: int,
+        device_t_ns: int | None = None,
+        channel: str = "frames",
+    ) -> None:
+        """A JPEG camera frame that reached the host at t_ns; `channel` is one of
+        `channels.FRAME_CHANNELS` ("frames": the camera, "top_frames": the top camera)."""
+        if channel not in ch.FRAME_CHANNELS:
+            raise RecordingError(
+                f"frame channel {channel!r}: allowed values {', '.join(ch.FRAME_CHANNELS)}"
+            )
         data = bytes(jpeg)
         if self._backlog_bytes + len(data) > self._max_backlog_bytes:
             self.frames_dropped += 1
             return
-        self._put("frame", (int(t_ns), data, int(sequence), device_t_ns), len(data))
+        self._put("frame", (int(t_ns), data, int(sequence), device_t_ns, channel), len(data))
 
     def rod(self, t_ns: int, centreline_m: Any, contact: Any, injected_length_m: float) -> None:
         """The rod's centreline (3, k) and per-node wall contact (k,)."""
@@ -398,11 +410,11 @@ class RecordingWriter:
             if self._pending_n >= ch.FORCE_BATCH_MAX_SAMPLES:
                 self._emit_force(final=False)
         elif kind == "frame":
-            t_ns, data, sequence, device_t_ns = payload
+            t_ns, data, sequence, device_t_ns, channel = payload
             msg = CompressedImage(data=data, format="jpeg")
             msg.timestamp.FromNanoseconds(t_ns)
             publish_time = t_ns if device_t_ns is None else int(device_t_ns)
-            self._write("frames", t_ns, msg.SerializeToString(), publish_time, sequence)
+            self._write(channel, t_ns, msg.SerializeToString(), publish_time, sequence)
         elif kind == "rod":
             t_ns, xyz, touch, length = payload
             msg = pb.RodShape(
