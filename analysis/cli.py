@@ -1,4 +1,5 @@
-"""Subcommands of `lockup` owned by `analysis`: review, replay, figures.
+"""Subcommands of `lockup` owned by `analysis`: review, replay, compare, figures,
+import-video, stereo.
 
 Handlers import their heavy dependencies (rerun, matplotlib, the tracker) lazily
 so that `lockup --help` stays fast.
@@ -101,6 +102,23 @@ def register(subparsers: Any) -> None:
     p.add_argument("--led-roi", metavar="X,Y,W,H", help="the LED's region in the video, px")
     p.set_defaults(handler=run_import_video)
 
+    p = subparsers.add_parser(
+        "stereo",
+        help="the rod's 3-D centreline and theta(s, t) from a two-camera recording",
+        description="Calibrate the side camera (/camera/image) and the top camera "
+        "(/camera/top/image) each on its empty pipe, reconstruct the rod's centreline and its "
+        "angle theta around the pipe per frame over the field of view, compare with the "
+        "recording's rod shapes where it has them (virtual rig, simulation), print the rms, "
+        "and write theta(x, t), s and y, z per frame to an .npz.",
+    )
+    p.add_argument("recording", metavar="RECORDING", help="a two-camera recording (.mcap)")
+    p.add_argument("-o", "--output", metavar="FILE.npz", help="default: RECORDING-stereo.npz")
+    p.add_argument("--run", type=int, metavar="N", help="which injection run (default: the first)")
+    p.add_argument(
+        "--every", type=int, default=1, metavar="K", help="every K-th side frame (default 1)"
+    )
+    p.set_defaults(handler=run_stereo)
+
 
 def run_review(args: argparse.Namespace) -> int:
     from analysis.replay import has_display, how_to_open
@@ -157,6 +175,35 @@ def run_import_video(args: argparse.Namespace) -> int:
         f"{res.output}: {res.frames} frames at {res.fps:.3f} fps, synchronised by {args.sync} "
         f"(video {res.video_event_s:.4f} s = recording t_ns {res.recording_event_ns})"
     )
+    return 0
+
+
+def run_stereo(args: argparse.Namespace) -> int:
+    from analysis.stereo import reconstruct_recording, save_npz
+    from sim.recording.files import check_output
+
+    out = args.output or str(Path(args.recording).with_suffix("")) + "-stereo.npz"
+    check_output(out, (".npz",), inputs=(args.recording,))  # refused before the work
+    res = reconstruct_recording(
+        args.recording,
+        run=run_position(args.recording, args.run),
+        every=args.every,
+        progress=sys.stderr.isatty(),
+    )
+    s = res.summary()
+    print(
+        f"{int(s['frames'])} frame pairs reconstructed, {100 * s['columns_seen_fraction']:.0f} % "
+        "of the columns seen by both cameras"
+    )
+    if "rms_mm" in s:
+        print(
+            f"against the recorded rod ({int(s['frames_compared'])} frames): centreline "
+            f"{s['rms_mm']:.3f} mm rms (worst frame {s['max_frame_rms_mm']:.3f} mm), theta "
+            f"{s['theta_rms_rad']:.4f} rad rms"
+        )
+    else:
+        print("the recording holds no rod shapes to compare with")
+    print(f"theta(x, t), s, y, z: {save_npz(res, out)}")
     return 0
 
 

@@ -23,12 +23,18 @@ linearly between that frame and the one before. The time becomes an injected
 length through the injector's logged position. From a recording:
 `analysis.pipeline.video_onset`.
 
-A top view sees y = dr sin(theta), which cannot tell theta from pi - theta: from a
-top view the onset is reported as undeterminable, never as a number.
+A top view sees y = dr sin(theta), the same for theta and pi - theta; the glass's
+refraction breaks the tie (a rod near the camera is magnified more: `analysis.topview`).
+Given top-view profiles, the calibrated top camera and the rod's diameter,
+`detect_helical_onset` uses that method (`analysis.topview.detect_top_view_onset`:
+theta per column from the silhouette's offset and width, the first frame of 3 in which
+neighbouring columns reach theta within `top_tolerance_rad` of pi); without the camera
+or the diameter a top view stays undeterminable, never a guess.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,8 +48,11 @@ from sim.events import HELICAL_HOLD_CHECKS, Status, helical_initiation
 
 TOP_VIEW_REASON = (
     "a top view sees the lateral position dr sin(theta), which cannot tell theta from "
-    "pi - theta: the rod reaching the top of the pipe needs the side view"
+    "pi - theta: without the calibrated top camera and the rod's diameter (refraction's "
+    "magnification, analysis.topview) the rod reaching the top needs the side view"
 )
+TOP_TOLERANCE_RAD = 0.12
+"""A top view's rod is at the top within this of theta = pi (`analysis.topview`)."""
 
 
 @dataclass(frozen=True)
@@ -112,8 +121,11 @@ def detect_helical_onset(
     tolerance_px: float = 0.5,
     min_columns: int = 5,
     persistence_frames: int = HELICAL_HOLD_CHECKS,
+    rod_diameter_m: float | None = None,
+    top_tolerance_rad: float = TOP_TOLERANCE_RAD,
 ) -> Onset:
-    """Helical initiation from tracked side-view frames (module docstring).
+    """Helical initiation from tracked side-view frames (module docstring), or from
+    top-view frames with `camera` (calibrated) and `rod_diameter_m`.
 
     `t_ns` are the frames' times; `injected_length_at(t_ns_array)` converts
     times to injected lengths (e.g. `RecordingReader.injected_length_at`);
@@ -129,10 +141,15 @@ def detect_helical_onset(
     if np.any(np.diff(times) <= 0):
         raise AnalysisError("t_ns must increase strictly from frame to frame")
     views = {p.view for p in profiles}
-    if views != {"side"}:
-        if "top" in views:
+    if views == {"top"}:
+        if camera is None or rod_diameter_m is None or camera.view != "top":
             return Onset(status=Status.UNDETERMINABLE, reason=TOP_VIEW_REASON)
-        raise AnalysisError(f"profiles of views {sorted(views)}: need the side view")
+        return _top_view_onset(
+            profiles, times, injected_length_at, camera, rod_diameter_m,
+            top_tolerance_rad, min_columns, persistence_frames,
+        )  # fmt: skip
+    if views != {"side"}:
+        raise AnalysisError(f"profiles of views {sorted(views)}: need one view")
     for name, value, lo in (
         ("rest_frames", rest_frames, 1),
         ("min_columns", min_columns, 1),
@@ -195,3 +212,31 @@ def detect_helical_onset(
         x_m=None if camera is None else float(camera.column_to_x(column)),
         **common,
     )
+
+
+def _top_view_onset(
+    profiles: Sequence[TrackedProfile],
+    times: np.ndarray,
+    injected_length_at: Callable[[np.ndarray], Any] | None,
+    camera: CameraModel,
+    rod_diameter_m: float,
+    tolerance_rad: float,
+    min_columns: int,
+    persistence_frames: int,
+) -> Onset:
+    """The top view's onset (`analysis.topview`), with its injected length."""
+    from analysis.topview import detect_top_view_onset
+
+    found = detect_top_view_onset(
+        profiles,
+        times,
+        camera,
+        rod_diameter_m,
+        tolerance_rad=tolerance_rad,
+        min_columns=min_columns,
+        persistence_frames=persistence_frames,
+    )
+    if not found.found or injected_length_at is None or found.t_ns is None:
+        return found
+    length = float(np.asarray(injected_length_at(np.array([found.t_ns]))).reshape(-1)[0])
+    return dataclasses.replace(found, injected_length_m=length)

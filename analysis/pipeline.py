@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 from collections.abc import Callable, Iterator
@@ -84,7 +85,7 @@ class RunSpan:
 
 @dataclass(frozen=True)
 class VideoOnset:
-    """Helical initiation from the side-view video (or why there is none)."""
+    """Helical initiation from the video (or why there is none)."""
 
     status: Status
     """found, not_reached, no_frames, undeterminable (a top view) or untracked (no
@@ -106,10 +107,12 @@ class VideoOnset:
     """(frames, W): the tracked centre row per column, NaN where not seen."""
     camera: Any = None
     """The calibrated `sim.camera.CameraModel` (None when nothing was tracked)."""
+    top: VideoOnset | None = None
+    """A two-camera recording's top-view onset (`video_onset`)."""
 
     @property
     def determinable(self) -> bool:
-        """False for a top view (and when nothing could be tracked)."""
+        """False when undeterminable or nothing could be tracked."""
         return self.status in (Status.FOUND, Status.NOT_REACHED)
 
 
@@ -462,16 +465,59 @@ def video_onset(
     rod's tip (`analysis.tracking.background_ahead_of_tip`). The camera is
     calibrated on that background (walls and injector edge), the nominal camera
     of the "camera" metadata supplying what the image cannot tell.
+
+    A side view gives the onset by the mirror rule; a top view by refraction's
+    magnification (`analysis.topview`). A two-camera recording (side on
+    /camera/image, top on /camera/top/image) uses both: the onset is the side view's
+    (the mirror rule needs no optics model), the top view's is kept in `top` and the
+    reason says how far apart they are; when the side view cannot tell (untracked),
+    the top view's stands.
     """
+    from sim.recording import channels as ch
+
+    first = camera_onset(reader, run, case, length, keep_profiles=keep_profiles)
+    top_record = reader.metadata.get(ch.METADATA_CAMERA_TOP)
+    if not top_record or not reader.message_count(ch.TOP_FRAMES.key):
+        return first
+    top = camera_onset(
+        reader, run, case, length, channel=ch.TOP_FRAMES.key, keep_profiles=keep_profiles
+    )
+    if first.status == Status.FOUND and top.status == Status.FOUND:
+        gap = ""
+        if first.l_m is not None and top.l_m is not None:
+            gap = f", the top view's {1e3 * (top.l_m - first.l_m):+.1f} mm from it"
+        reason = f"side view (mirror rule){gap}: {first.reason}"
+        return dataclasses.replace(first, reason=reason, top=top)
+    if first.status in (Status.UNTRACKED, Status.UNDETERMINABLE) and top.determinable:
+        reason = f"top view (refraction; the side view: {first.status}, {first.reason})"
+        return dataclasses.replace(top, reason=f"{reason}: {top.reason}", top=top)
+    note = f"; the top view: {top.status}" + (f" at {top.l_m:.4f} m" if top.l_m else "")
+    return dataclasses.replace(first, reason=first.reason + note, top=top)
+
+
+def camera_onset(
+    reader: RecordingReader,
+    run: RunSpan,
+    case: Case,
+    length: InjectedLength,
+    *,
+    channel: str = "frames",
+    keep_profiles: bool = False,
+) -> VideoOnset:
+    """Helical initiation from one camera's frames ("frames" or "top_frames", with the
+    metadata record "camera" or "camera_top"); `video_onset`'s docstring."""
     from analysis import onset as on
     from analysis.tracking import Tracker
     from sim.camera import CameraModel, render_background
+    from sim.recording import channels as ch
 
-    record = reader.metadata.get("camera")
+    key = ch.METADATA_CAMERA if channel == ch.FRAMES.key else ch.METADATA_CAMERA_TOP
+    record = reader.metadata.get(key)
     nominal = CameraModel.from_metadata(record) if record else CameraModel.for_case(case)
-    if nominal.view == "top":
-        return VideoOnset(Status.UNDETERMINABLE, view="top", reason=on.TOP_VIEW_REASON)
-    empty = [_grey(f.image) for f in reader.frames(run.start_ns, run.inject_ns)]
+    if channel == ch.TOP_FRAMES.key and nominal.view != "top":
+        nominal = dataclasses.replace(nominal, view="top")
+    frames_of = functools.partial(reader.frames, channel=channel)
+    empty = [_grey(f.image) for f in frames_of(run.start_ns, run.inject_ns)]
     if not empty and reader.metadata.get("run", {}).get("source") == "simulation":
         # A simulated run injects from its first frame; its empty pipe is known exactly.
         empty = [render_background(nominal, np.random.default_rng(0), noise=0.0)]
@@ -480,7 +526,7 @@ def video_onset(
         # columns ahead of its tip (the nominal camera says where the columns are).
         from analysis.tracking import background_ahead_of_tip
 
-        frames = ((_grey(f.image), length.at(f.t_ns)) for f in reader.frames(run.inject_ns))
+        frames = ((_grey(f.image), length.at(f.t_ns)) for f in frames_of(run.inject_ns))
         with contextlib.suppress(AnalysisError):
             empty = [background_ahead_of_tip(frames, nominal)]
     if not empty:
@@ -503,7 +549,7 @@ def video_onset(
         return VideoOnset(Status.UNTRACKED, view=nominal.view, reason=str(exc))
     t_list: list[int] = []
     profiles = []
-    for frame in reader.frames(run.inject_ns, run.end_ns + 1):
+    for frame in frames_of(run.inject_ns, run.end_ns + 1):
         t_list.append(frame.t_ns)
         profiles.append(tracker.track(_grey(frame.image)))
     t_ns = np.array(t_list, dtype=np.int64)
@@ -522,7 +568,17 @@ def video_onset(
     if not profiles:
         return base
     try:
-        found = on.detect_helical_onset(profiles, t_ns, length, camera=tracker.camera)
+        d = case.rod.diameter_m
+        if nominal.view == "top":
+            # "At the top" as the simulator defines it: z above top_height_fraction of dr,
+            # i.e. theta within pi - acos(-fraction) of pi.
+            tol = math.pi - math.acos(-case.numerics.top_height_fraction)
+            found = on.detect_helical_onset(
+                profiles, t_ns, length, camera=tracker.camera, rod_diameter_m=d,
+                top_tolerance_rad=tol,
+            )  # fmt: skip
+        else:
+            found = on.detect_helical_onset(profiles, t_ns, length, camera=tracker.camera)
         if found.rest_offset_px:
             # "At the top" as the simulator defines it: above top_height_fraction of the
             # way from the axis to the mirror image of the rest position.

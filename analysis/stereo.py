@@ -10,11 +10,18 @@ together do: starting from depth 0, each view's silhouette model
 estimate as its depth, a few times (the coupling is weak: a fixed point within
 micrometres after 4 rounds). The points are kept inside the pipe (|(y, z)| at most
 R_i - r); theta = atan2(y, -z) (z = -dr cos(theta), y = dr sin(theta)).
+
+`reconstruct_recording` does it for every frame of a two-camera recording (the rig's
+camera.top_camera: side frames on /camera/image, top frames on /camera/top/image),
+each camera calibrated on its own empty pipe, and compares with the recorded rod
+(/rod/shape, which the virtual rig records at each frame's time): `lockup stereo`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -96,3 +103,243 @@ def rms_distance_m(rec: Reconstruction, centreline_m: np.ndarray) -> float:
     ty = np.interp(rec.x_m[ok], pts[0], pts[1])
     tz = np.interp(rec.x_m[ok], pts[0], pts[2])
     return float(np.sqrt(np.mean((rec.y_m[ok] - ty) ** 2 + (rec.z_m[ok] - tz) ** 2)))
+
+
+# ---------------------------------------------------------------------------------------
+# From a two-camera recording
+# ---------------------------------------------------------------------------------------
+
+TIP_MARGIN_PX = 2.0
+"""Columns this close to the rod's tip or to the injector are left out of the comparison
+with the true rod (the silhouette's end cap is not a cross-section)."""
+
+
+@dataclass(frozen=True)
+class StereoRun:
+    """theta(x, t) and the 3-D centreline over the field of view, per side-camera frame of
+    one run of a two-camera recording, and their errors against the recording's rod."""
+
+    t_ns: np.ndarray
+    """(k,) the side frames' times."""
+    injected_length_m: np.ndarray
+    """(k,)"""
+    x_m: np.ndarray
+    """(n,) x of the side camera's columns."""
+    y_m: np.ndarray
+    """(k, n) NaN where either camera did not see the rod."""
+    z_m: np.ndarray
+    theta_rad: np.ndarray
+    """(k, n) angle around the pipe from the bottom (0) through +y to the top (pi)."""
+    s_m: np.ndarray
+    """(k, n) arc length along the reconstructed centreline from the first seen column
+    plus that column's x (the rod's length from the injector, if it runs straight to it)."""
+    rms_mm: np.ndarray
+    """(k,) rms distance in the cross-section to the recorded rod at the frame's time
+    (NaN: no recorded rod then, or it doubles back in view)."""
+    theta_rms_rad: np.ndarray
+    """(k,) rms of theta's error against the recorded rod (same columns)."""
+    side_camera: CameraModel
+    top_camera: CameraModel
+
+    @property
+    def compared(self) -> np.ndarray:
+        return np.isfinite(self.rms_mm)
+
+    def summary(self) -> dict[str, float]:
+        """Pooled rms over the compared frames (mm, rad), their worst and their count."""
+        ok = self.compared
+        seen = np.isfinite(self.y_m)
+        out = {
+            "frames": float(self.t_ns.size),
+            "frames_compared": float(ok.sum()),
+            "columns_seen_fraction": float(seen.mean()) if seen.size else 0.0,
+        }
+        if ok.any():
+            out["rms_mm"] = float(np.sqrt(np.mean(self.rms_mm[ok] ** 2)))
+            out["max_frame_rms_mm"] = float(np.max(self.rms_mm[ok]))
+            out["theta_rms_rad"] = float(np.sqrt(np.mean(self.theta_rms_rad[ok] ** 2)))
+        return out
+
+
+def _truth_errors(
+    rec: Reconstruction, centreline_m: np.ndarray, margin_m: float
+) -> tuple[float, float]:
+    """(rms distance m, theta rms rad) against a true centreline; NaN when it doubles back
+    in view or no column is comparable."""
+    pts = np.asarray(centreline_m, float)
+    pts = pts[:, pts[0] > 0] if np.any(pts[0] > 0) else pts[:, :0]
+    if pts.shape[1] < 2 or np.any(np.diff(pts[0]) <= 0):
+        return math.nan, math.nan
+    lo, hi = max(pts[0, 0], 0.0) + margin_m, pts[0, -1] - margin_m
+    ok = np.isfinite(rec.y_m) & (rec.x_m > lo) & (rec.x_m < hi)
+    if not ok.any():
+        return math.nan, math.nan
+    ty = np.interp(rec.x_m[ok], pts[0], pts[1])
+    tz = np.interp(rec.x_m[ok], pts[0], pts[2])
+    dist = np.sqrt(np.mean((rec.y_m[ok] - ty) ** 2 + (rec.z_m[ok] - tz) ** 2))
+    dth = np.angle(np.exp(1j * (rec.theta_rad[ok] - np.arctan2(ty, -tz))))
+    return float(dist), float(np.sqrt(np.mean(dth**2)))
+
+
+def _arc_length(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    seen = np.isfinite(y)
+    out = np.full(x.size, np.nan)
+    idx = np.flatnonzero(seen)
+    if idx.size == 0:
+        return out
+    xs, ys, zs = x[idx], y[idx], z[idx]
+    step = np.sqrt(np.diff(xs) ** 2 + np.diff(ys) ** 2 + np.diff(zs) ** 2)
+    out[idx] = xs[0] + np.concatenate([[0.0], np.cumsum(step)])
+    return out
+
+
+def reconstruct_recording(
+    source: Any,
+    *,
+    run: int = 0,
+    every: int = 1,
+    progress: bool = False,
+) -> StereoRun:
+    """The rod's 3-D centreline per frame of a two-camera recording (side camera on
+    /camera/image, top camera on /camera/top/image, "camera" and "camera_top" metadata).
+
+    Each camera is calibrated on its own empty pipe (the frames before injection); each
+    side frame (every `every`-th) is paired with the top frame nearest in time (within half
+    a frame period), both are tracked and `reconstruct`ed. Where the recording holds rod
+    shapes (a virtual-rig or simulated recording) the frame's reconstruction is compared
+    with the shape nearest its time (within half a frame period: the virtual rig records
+    one per side frame, at its exposure; the frame's stamp is the camera clock's map).
+    """
+    from tqdm import tqdm
+
+    from analysis.pipeline import case_of, list_runs, open_recording
+    from analysis.tracking import Tracker
+    from sim.recording import channels as ch
+
+    if int(every) != every or every < 1:
+        raise AnalysisError(f"every = {every!r}: allowed range [1, inf) (integer)")
+    with open_recording(source) as reader:
+        case = case_of(reader)
+        runs = list_runs(reader)
+        if not 0 <= run < len(runs):
+            raise AnalysisError(f"run = {run}: allowed range [0, {len(runs) - 1}]")
+        span = runs[run]
+        meta = reader.metadata
+        if ch.METADATA_CAMERA_TOP not in meta or not reader.message_count(ch.TOP_FRAMES.key):
+            raise AnalysisError(
+                f'{reader.path}: no top camera (/camera/top/image and its "camera_top" '
+                "metadata): a 3-D centreline needs the side and the top view"
+            )
+        trackers = {}
+        for key, record in ((ch.FRAMES.key, ch.METADATA_CAMERA), (ch.TOP_FRAMES.key, ch.METADATA_CAMERA_TOP)):  # fmt: skip
+            nominal = CameraModel.from_metadata(meta.get(record, {}))
+            want = "side" if key == ch.FRAMES.key else "top"
+            if nominal.view != want:
+                raise AnalysisError(
+                    f"{reader.path}: the {record!r} camera looks from the {nominal.view}: "
+                    f"a two-camera recording has the side camera first and the top camera second"
+                )
+            empty = [_grey(f.image) for f in reader.frames(span.start_ns, span.inject_ns, channel=key)]  # fmt: skip
+            if not empty:
+                raise AnalysisError(
+                    f"{reader.path}: no {want}-camera frame of the empty pipe before injection "
+                    "to calibrate on"
+                )
+            trackers[key] = Tracker.from_background_frames(
+                empty, case.pipe.inner_diameter_m, rod_diameter_m=case.rod.diameter_m,
+                nominal=nominal,
+            )  # fmt: skip
+        side_t, side_img = [], []
+        for k, f in enumerate(reader.frames(span.inject_ns, span.end_ns + 1)):
+            if k % every == 0:
+                side_t.append(f.t_ns)
+                side_img.append(f.image)
+        top_t = np.array(
+            [
+                f.t_ns
+                for f in reader.frames(
+                    span.inject_ns, span.end_ns + 1, decode=False, channel=ch.TOP_FRAMES.key
+                )
+            ],  # fmt: skip
+            dtype=np.int64,
+        )
+        shapes = list(reader.rods(span.inject_ns, span.end_ns + 1))
+        shape_t = np.array([s.t_ns for s in shapes], dtype=np.int64)
+        st = np.array(side_t, dtype=np.int64)
+        lengths = reader.injected_length_at(st) if st.size else np.empty(0)
+        # the top frame nearest each side frame
+        half_period = 0.5e9 / float(ch.TOP_FRAMES.nominal_rate_hz or 59.94)
+        pair = np.full(st.size, -1)
+        if top_t.size:
+            j = np.clip(np.searchsorted(top_t, st), 1, max(top_t.size - 1, 1))
+            j0 = np.where(np.abs(top_t[j - 1] - st) <= np.abs(top_t[j] - st), j - 1, j)
+            pair = np.where(np.abs(top_t[j0] - st) <= half_period, j0, -1)
+        wanted = {int(pair[i]): i for i in range(st.size) if pair[i] >= 0}
+        top_img: dict[int, np.ndarray] = {}
+        for k, f in enumerate(reader.frames(span.inject_ns, span.end_ns + 1, channel=ch.TOP_FRAMES.key)):  # fmt: skip
+            if k in wanted:
+                top_img[k] = f.image
+    side_tr, top_tr = trackers[ch.FRAMES.key], trackers[ch.TOP_FRAMES.key]
+    side_cam, top_cam = side_tr.camera, top_tr.camera
+    d = case.rod.diameter_m
+    n = side_cam.width_px
+    k_frames = st.size
+    ys, zs, th, ss = (np.full((k_frames, n), np.nan) for _ in range(4))
+    rms = np.full(k_frames, np.nan)
+    th_rms = np.full(k_frames, np.nan)
+    x_cols = side_cam.column_to_x(np.arange(n, dtype=float))
+    margin = TIP_MARGIN_PX * side_cam.pixel_size_m
+    frames = tqdm(range(k_frames), desc="stereo", unit="frame", disable=not progress, leave=False)
+    for i in frames:
+        if pair[i] < 0 or int(pair[i]) not in top_img:
+            continue
+        rec = reconstruct(
+            side_tr.track(_grey(side_img[i])), side_cam,
+            top_tr.track(_grey(top_img[int(pair[i])])), top_cam, d,
+        )  # fmt: skip
+        ys[i], zs[i], th[i] = rec.y_m, rec.z_m, rec.theta_rad
+        ss[i] = _arc_length(rec.x_m, rec.y_m, rec.z_m)
+        if shape_t.size:
+            j = int(np.argmin(np.abs(shape_t - st[i])))
+            if abs(int(shape_t[j]) - int(st[i])) <= half_period:
+                dist, dth = _truth_errors(rec, shapes[j].centreline_m, margin)
+                rms[i], th_rms[i] = dist * 1e3, dth
+    return StereoRun(
+        t_ns=st,
+        injected_length_m=np.asarray(lengths, dtype=float),
+        x_m=x_cols,
+        y_m=ys,
+        z_m=zs,
+        theta_rad=th,
+        s_m=ss,
+        rms_mm=rms,
+        theta_rms_rad=th_rms,
+        side_camera=side_cam,
+        top_camera=top_cam,
+    )
+
+
+def _grey(image: np.ndarray | None) -> np.ndarray:
+    if image is None:
+        raise AnalysisError("frame read without pixels")
+    return image if image.ndim == 2 else image.mean(axis=2).astype(np.uint8)
+
+
+def save_npz(result: StereoRun, path: Any, *, overwrite: str = "refuse") -> Any:
+    """theta(x, t), s and the centreline as a NumPy .npz (published atomically)."""
+    from sim.recording.files import atomic_output
+
+    with atomic_output(path, overwrite=overwrite) as (final, fh):  # type: ignore[arg-type]
+        np.savez_compressed(
+            fh,
+            t_ns=result.t_ns,
+            injected_length_m=result.injected_length_m,
+            x_m=result.x_m,
+            y_m=result.y_m,
+            z_m=result.z_m,
+            theta_rad=result.theta_rad,
+            s_m=result.s_m,
+            rms_mm=result.rms_mm,
+            theta_rms_rad=result.theta_rms_rad,
+        )
+    return final

@@ -248,16 +248,35 @@ def test_summary_and_table(side):
     assert "| l_h (m) |" in md
 
 
-def test_top_view_cannot_tell_the_onset(tmp_path):
+def test_top_view_alone_gives_the_onset_through_refraction(tmp_path):
+    """A top view cannot tell theta from pi - theta by position; the glass's magnification
+    of the rod near the camera can (analysis.topview), and the pipeline uses it."""
     path = tmp_path / "top.mcap"
     make_recording(path, view="top", shapes=False, l_end_m=0.74)
     a = pipeline.analyse(path)
-    assert not a.video.determinable
-    assert a.video.status == Status.UNDETERMINABLE and "theta from pi - theta" in a.video.reason
-    assert a.video.l_m is None and a.summary()["video"]["l_h"] is None
-    # Without shapes or a recorded event there is no l_h, hence no P_h: never a guess.
-    assert a.l_h_m is None and a.P_h_n is None
+    assert a.video.view == "top" and a.video.status == Status.FOUND, a.video.reason
+    assert "theta = pi" in a.video.reason
+    assert a.video.l_m == pytest.approx(L_H_TRUE, abs=frame_length())
+    assert a.l_h_source == "video" and a.P_h_n is not None
     assert a.mu == pytest.approx(MU_TRUE, rel=0.01)
+
+
+def test_top_view_without_its_camera_is_undeterminable():
+    """Without the calibrated top camera or the rod's diameter: undeterminable, no guess."""
+    from analysis.onset import detect_helical_onset
+    from analysis.tracking import TrackedProfile
+
+    w = 8
+    prof = TrackedProfile(
+        view="top",
+        centre_row_px=np.full(w, 10.0),
+        width_px=np.full(w, 5.0),
+        contrast=np.ones(w),
+        status=np.zeros(w, dtype=np.uint8),
+        axis_row_px=np.full(w, 12.0),
+    )
+    found = detect_helical_onset([prof, prof], [0, 1])
+    assert found.status == Status.UNDETERMINABLE and "theta from pi - theta" in found.reason
 
 
 def test_video_without_camera_metadata_calibrates_on_the_frames(tmp_path):
