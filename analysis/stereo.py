@@ -277,7 +277,7 @@ def reconstruct_recording(
         wanted = {int(pair[i]): i for i in range(st.size) if pair[i] >= 0}
         top_img: dict[int, np.ndarray] = {}
         for k, f in enumerate(reader.frames(span.inject_ns, span.end_ns + 1, channel=ch.TOP_FRAMES.key)):  # fmt: skip
-            if k in wanted:
+            if k in wanted and f.image is not None:
                 top_img[k] = f.image
     side_tr, top_tr = trackers[ch.FRAMES.key], trackers[ch.TOP_FRAMES.key]
     side_cam, top_cam = side_tr.camera, top_tr.camera
@@ -300,9 +300,9 @@ def reconstruct_recording(
         ys[i], zs[i], th[i] = rec.y_m, rec.z_m, rec.theta_rad
         ss[i] = _arc_length(rec.x_m, rec.y_m, rec.z_m)
         if shape_t.size:
-            j = int(np.argmin(np.abs(shape_t - st[i])))
-            if abs(int(shape_t[j]) - int(st[i])) <= half_period:
-                dist, dth = _truth_errors(rec, shapes[j].centreline_m, margin)
+            near = int(np.argmin(np.abs(shape_t - st[i])))
+            if abs(int(shape_t[near]) - int(st[i])) <= half_period:
+                dist, dth = _truth_errors(rec, shapes[near].centreline_m, margin)
                 rms[i], th_rms[i] = dist * 1e3, dth
     return StereoRun(
         t_ns=st,
