@@ -204,11 +204,14 @@ def reconstruct_recording(
     /camera/image, top camera on /camera/top/image, "camera" and "camera_top" metadata).
 
     Each camera is calibrated on its own empty pipe (the frames before injection); each
-    side frame (every `every`-th) is paired with the top frame nearest in time (within half
-    a frame period), both are tracked and `reconstruct`ed. Where the recording holds rod
-    shapes (a virtual-rig or simulated recording) the frame's reconstruction is compared
-    with the shape nearest its time (within half a frame period: the virtual rig records
-    one per side frame, at its exposure; the frame's stamp is the camera clock's map).
+    side frame (every `every`-th) is paired with its top frame: the same frame number when
+    the "camera_top" metadata says the cameras share a trigger (the virtual rig's), else
+    the top frame nearest in time (within half a period); both are tracked and
+    `reconstruct`ed. Where the recording holds rod shapes (a virtual-rig or simulated
+    recording) the reconstruction is compared with the shape at the frame's exposure: the
+    virtual rig records one per side frame at its exposure time, which is the frame's
+    device stamp (the emulated camera's clock is the rig's; the recorded stamp is the
+    host's map of it, which a lagging twin delays).
     """
     from tqdm import tqdm
 
@@ -249,28 +252,28 @@ def reconstruct_recording(
                 empty, case.pipe.inner_diameter_m, rod_diameter_m=case.rod.diameter_m,
                 nominal=nominal,
             )  # fmt: skip
-        side_t, side_img = [], []
+        side_t, side_seq, side_dev, side_img = [], [], [], []
         for k, f in enumerate(reader.frames(span.inject_ns, span.end_ns + 1)):
             if k % every == 0:
                 side_t.append(f.t_ns)
+                side_seq.append(f.sequence)
+                side_dev.append(f.device_t_ns if f.device_t_ns is not None else f.t_ns)
                 side_img.append(f.image)
-        top_t = np.array(
-            [
-                f.t_ns
-                for f in reader.frames(
-                    span.inject_ns, span.end_ns + 1, decode=False, channel=ch.TOP_FRAMES.key
-                )
-            ],  # fmt: skip
-            dtype=np.int64,
+        top_frames = list(
+            reader.frames(span.inject_ns, span.end_ns + 1, decode=False, channel=ch.TOP_FRAMES.key)
         )
         shapes = list(reader.rods(span.inject_ns, span.end_ns + 1))
         shape_t = np.array([s.t_ns for s in shapes], dtype=np.int64)
         st = np.array(side_t, dtype=np.int64)
         lengths = reader.injected_length_at(st) if st.size else np.empty(0)
-        # the top frame nearest each side frame
         half_period = 0.5e9 / float(ch.TOP_FRAMES.nominal_rate_hz or 59.94)
         pair = np.full(st.size, -1)
-        if top_t.size:
+        if meta[ch.METADATA_CAMERA_TOP].get("trigger") == "camera":
+            # cameras on one trigger: frame k of each is the same exposure
+            by_seq = {f.sequence: k for k, f in enumerate(top_frames)}
+            pair = np.array([by_seq.get(q, -1) for q in side_seq], dtype=np.int64)
+        elif top_frames:  # the top frame nearest in time, within half a period
+            top_t = np.array([f.t_ns for f in top_frames], dtype=np.int64)
             j = np.clip(np.searchsorted(top_t, st), 1, max(top_t.size - 1, 1))
             j0 = np.where(np.abs(top_t[j - 1] - st) <= np.abs(top_t[j] - st), j - 1, j)
             pair = np.where(np.abs(top_t[j0] - st) <= half_period, j0, -1)
@@ -300,8 +303,9 @@ def reconstruct_recording(
         ys[i], zs[i], th[i] = rec.y_m, rec.z_m, rec.theta_rad
         ss[i] = _arc_length(rec.x_m, rec.y_m, rec.z_m)
         if shape_t.size:
-            near = int(np.argmin(np.abs(shape_t - st[i])))
-            if abs(int(shape_t[near]) - int(st[i])) <= half_period:
+            t_exp = side_dev[i]
+            near = int(np.argmin(np.abs(shape_t - t_exp)))
+            if abs(int(shape_t[near]) - int(t_exp)) <= half_period:
                 dist, dth = _truth_errors(rec, shapes[near].centreline_m, margin)
                 rms[i], th_rms[i] = dist * 1e3, dth
     return StereoRun(

@@ -25,9 +25,10 @@ view, depth along it). So `GlassRenderer`:
   exposure's travel), defocus (pillbox), lens blur, roll (the picture rotated about
   the pipe axis at the centre column), read and shot noise, 8-bit saturation.
 
-What it leaves out, against `sim.optics.render`: the rod's own slope in each
-column (the table's rod lies along x: a rod sloping by s in the view is drawn as
-wide as a level one, sqrt(1 + s^2) too narrow, and shaded as level), chalk on the
+What it approximates, against `sim.optics.render`: the rod's own slope in each
+column (the table's rod lies along x; a rod sloping by s = dp/dx in the view cuts the
+column's plane in an ellipse sqrt(1 + s^2) as tall, so its layer is stretched by that
+about its middle, and shaded as a level rod). What it leaves out: chalk on the
 rod (a texture moving with the rod's material: not drawn), a rod crossing one
 column twice (the first crossing along the rod is drawn), the tip's end cap.
 `tests/test_optics_table.py` compares it with `sim.optics.render` on the same rods.
@@ -54,7 +55,7 @@ sharp edges: blending two profiles keeps the first moment of each edge, so the b
 of profiles half a pixel apart puts the edge where it is (the lens blur follows)."""
 SUB_ROWS = 4
 """Rows traced per pixel row for the table (4 sub-rows x `TABLE_SUPERSAMPLE` rays)."""
-TABLE_SUPERSAMPLE = 1
+TABLE_SUPERSAMPLE = 2
 BLOCK_COLUMNS = 3
 """Columns of the table camera per (p, q) (the middle one is read)."""
 
@@ -106,6 +107,40 @@ def _interpolate(
                 out[r, j] += table[a, r] * wa + table[b, r] * wb
 
 
+@numba.njit(cache=True, nogil=True)
+def _stretch_kernel(layer: np.ndarray, factor: np.ndarray, out: np.ndarray) -> None:
+    rows, cols = layer.shape
+    for j in range(cols):
+        k = factor[j]
+        total = 0.0
+        moment = 0.0
+        for r in range(rows):
+            a = abs(layer[r, j])
+            total += a
+            moment += a * r
+        if total <= 0.0 or k <= 1.0 + 1e-9:
+            for r in range(rows):
+                out[r, j] = layer[r, j]
+            continue
+        centre = moment / total
+        for r in range(rows):
+            f = centre + (r - centre) / k
+            if f <= 0.0 or f >= rows - 1:
+                out[r, j] = 0.0
+                continue
+            i = int(f)
+            w = f - i
+            out[r, j] = layer[i, j] * (1.0 - w) + layer[i + 1, j] * w
+
+
+def _stretched(layer: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    """Each column of a rod's layer (zero away from the rod) stretched by `factor` about
+    its centroid, linearly resampled."""
+    out = np.empty_like(layer)
+    _stretch_kernel(np.ascontiguousarray(layer), np.ascontiguousarray(factor), out)
+    return out
+
+
 def _plain_scene(cam: CameraModel, optics: O.Optics) -> O.Scene:
     """A scene without dust or chalk (`sim.optics.make_scene` would allocate their maps
     over the whole field even when empty: 200 MB for the table's long camera)."""
@@ -113,6 +148,14 @@ def _plain_scene(cam: CameraModel, optics: O.Optics) -> O.Scene:
     one = np.ones((1, 1))
     geo = np.array([0.0, 1.0, 0.0, 1.0])
     return O.Scene(cam, clean, O.ray_tables(cam, clean), one, one, geo, one, geo)
+
+
+def _box_x(length_px: float) -> np.ndarray:
+    """A centred box of `length_px` along x (fractional ends), 1 x odd, normalised."""
+    half = int(math.ceil(length_px / 2))
+    j = np.arange(-half, half + 1, dtype=float)
+    w = np.clip(np.minimum(j + 0.5, length_px / 2) - np.maximum(j - 0.5, -length_px / 2), 0, 1)
+    return (w / w.sum()).astype(np.float32)[None, :]
 
 
 def _height_depth(view: str, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -274,20 +317,25 @@ class GlassRenderer:
         return np.ascontiguousarray(per_row.T)
 
     # -- per frame ---------------------------------------------------------------------
-    def _crossings(self, centreline_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per column: (seen, p, q) of the rod's first crossing of the column's plane."""
+    def _crossings(
+        self, centreline_m: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per column: (seen, p, q, dp/dx) of the rod's first crossing of the column's plane."""
         pts = _as_points(centreline_m)
         xc = self._x_cols
         w = xc.size
         seen = np.zeros(w, dtype=bool)
         p_out = np.zeros(w)
         q_out = np.zeros(w)
+        slope = np.zeros(w)
         p, q = _height_depth(self.camera.view, pts)
         x = pts[0]
         finite = np.isfinite(x) & np.isfinite(p) & np.isfinite(q)
         if finite.all() and x.size >= 2 and np.all(np.diff(x) > 0):  # the usual case
             seen = (xc >= x[0]) & (xc <= x[-1]) & (xc > 0.0)
-            return seen, np.interp(xc, x, p), np.interp(xc, x, q)
+            seg = np.clip(np.searchsorted(x, xc) - 1, 0, x.size - 2)
+            slope = (np.diff(p) / np.diff(x))[seg]
+            return seen, np.interp(xc, x, p), np.interp(xc, x, q), slope
         # segments in reverse order, so that the first along the rod is written last
         s0 = self.camera.pixel_size_m
         for i in range(x.size - 2, -1, -1):
@@ -304,9 +352,10 @@ class GlassRenderer:
             f = (xc[cols] - x[i]) / (x[i + 1] - x[i])
             p_out[cols] = p[i] + f * (p[i + 1] - p[i])
             q_out[cols] = q[i] + f * (q[i + 1] - q[i])
+            slope[cols] = (p[i + 1] - p[i]) / (x[i + 1] - x[i])
             seen[cols] = True
         seen &= xc > 0.0
-        return seen, p_out, q_out
+        return seen, p_out, q_out, slope
 
     def _profiles(self, table: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Interpolation of the table at (p, q) per column, linear in rho between rings and
@@ -339,18 +388,24 @@ class GlassRenderer:
         """The noise-free picture after the lens (float32 grey levels, unrolled)."""
         if centreline_m is None:
             return self._empty_dn
-        seen, p, q = self._crossings(centreline_m)
+        seen, p, q, slope = self._crossings(centreline_m)
         if not seen.any():
             return self._empty_dn
         cols = np.flatnonzero(seen)
         r0, r1 = self.r0, self.r1
         band = self.empty_rel[r0:r1].copy()
         dn = self.dust_near[r0:r1, cols]
+        bg = self.background[r0:r1, cols]
+        # A rod sloping by s = dp/dx cuts the plane x = const in an ellipse sqrt(1 + s^2)
+        # as tall as the level rod's circle: its layer is stretched about its middle.
+        stretch = np.sqrt(1.0 + slope[cols] ** 2)
         front = self._profiles(self.t_front, p[cols], q[cols])
         if self.t_through is None:
-            band[:, cols] = dn * front
+            band[:, cols] = dn * (bg + _stretched(front - bg, stretch))
         else:
             through = self._profiles(self.t_through, p[cols], q[cols])
+            front = _stretched(front, stretch)  # the rod's own light alone
+            through = bg + _stretched(through - bg, stretch)
             band[:, cols] = dn * (front + self.dust_far[r0:r1, cols] * through)
         grey = (self.gain[r0:r1] * band + self.offset[r0:r1]).astype(np.float32)
         o = self.optics
@@ -359,8 +414,9 @@ class GlassRenderer:
             empty = (self.gain[r0:r1] * self.empty_rel[r0:r1] + self.offset[r0:r1]).astype(
                 np.float32
             )
-            k = max(int(round(travel_px)), 1)
-            grey = empty + cv2.blur(grey - empty, (k, 1), borderType=cv2.BORDER_REPLICATE)
+            grey = empty + cv2.filter2D(
+                grey - empty, -1, _box_x(travel_px), borderType=cv2.BORDER_REPLICATE
+            )
         m = 12  # rows beyond the band re-blurred: more than the blur's reach
         a0, a1 = max(r0 - m, 0), min(r1 + m, self.camera.height_px)
         work = self._empty_nofilter()[a0:a1].copy()

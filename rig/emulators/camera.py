@@ -108,10 +108,13 @@ class EmulatedCamera:
         self._closed.set()
 
     def describe(self) -> dict[str, str]:
-        return {
+        out = {
             "backend": "emulated",
             "source": "emulator",
             "width_px": str(self.width_px),
             "height_px": str(self.height_px),
             "fps": f"{self.fps:.5f}",
         }
+        if self.trigger is not None:  # frame k of both cameras: the same exposure
+            out["trigger"] = "camera"
+        return out
