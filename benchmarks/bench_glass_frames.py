@@ -56,7 +56,9 @@ def main() -> None:
     t_ideal = frame_times(ideal.render, rods)
     print(f"camera {args.width}x{args.height}, budget {BUDGET_MS:.2f} ms a frame (59.94 fps)")
     print(f"ideal FrameRenderer: median {np.median(t_ideal):.2f} ms, best {t_ideal.min():.2f} ms\n")
-    print("| effect | strength | build s | frame ms (median) | best ms | real-time factor | rays: one frame s |")
+    print(
+        "| effect | strength | build s | frame ms (median) | best ms | real-time factor | rays: one frame s |"
+    )
     print("|---|---|---|---|---|---|---|")
     rng = np.random.default_rng(0)
     for name in args.effects.split(","):

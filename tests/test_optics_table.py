@@ -93,3 +93,24 @@ def test_motion_blur_smears_the_rod_along_x_as_the_ray_tracer_does():
     pa, pb = tracker.track(a.astype(np.uint8)), tracker.track(b.astype(np.uint8))
     ok = pa.valid & pb.valid
     assert np.sqrt(np.mean((pa.centre_row_px[ok] - pb.centre_row_px[ok]) ** 2)) < 0.08
+
+
+def test_the_live_twin_draws_with_the_optics_its_config_names():
+    from rig.live_twin import FrameRenderer, GlassFrameRenderer, frame_renderer
+
+    cam = dataclasses.replace(camera(), height_px=128)
+    rod = rods(cam)["helix"]
+    ideal = frame_renderer(cam, D_ROD, optics="ideal")
+    glass = frame_renderer(cam, D_ROD, optics="glass", optics_model=optics.BASE)
+    rays = frame_renderer(cam, D_ROD, optics="glass_rays", optics_model=optics.BASE)
+    assert isinstance(ideal, FrameRenderer) and isinstance(glass, GlassFrameRenderer)
+    frames = [r.render(rod) for r in (ideal, glass, rays)]
+    assert all(f.shape == (128, 320) and f.dtype == np.uint8 for f in frames)
+    # the glass pictures agree with each other (noise averaged out over 9 x 9 px), not
+    # with the idealised one
+    import cv2
+
+    g, r, i = (cv2.blur(f.astype(np.float32), (9, 9)) for f in frames[1:] + frames[:1])
+    assert np.abs(g - r).mean() < 1.0 < 4.0 < np.abs(g - i).mean()
+    with pytest.raises(ValueError, match="allowed values"):
+        frame_renderer(cam, D_ROD, optics="fog")
