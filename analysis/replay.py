@@ -7,6 +7,7 @@ message, and "injected_mm", the injected length in millimetres, a sequence; rows
 before the first injector state are on "time" only):
 
     /camera/image                EncodedImage, the JPEG bytes as recorded (no re-encode)
+    /camera_top/image            EncodedImage, a two-camera rig's top camera (its own view)
     /loadcell/force_n            Scalars, 1 kHz (sent as columns), N
     /loadcell/counts             Scalars, raw ADC counts (a plot of their own)
     /injector/position/{slave_position_m, master_position_m, injected_length_m}  Scalars, m
@@ -465,7 +466,10 @@ def metadata_markdown(name: str, record: dict[str, str], limit: int = 300) -> st
 
 
 def replay_blueprint(
-    reach_m: float = 0.3, inner_diameter_m: float = 0.012, shapes: bool = True
+    reach_m: float = 0.3,
+    inner_diameter_m: float = 0.012,
+    shapes: bool = True,
+    top_camera: bool = False,
 ) -> Any:
     """Camera over the 3-D rod (where the recording has rod shapes) on the left; force,
     raw counts, injector positions and speed (each a plot of its own: one unit per
@@ -477,6 +481,8 @@ def replay_blueprint(
                                   plot_legend=rrb.PlotLegend(corner="LeftTop"))  # fmt: skip
 
     left: list[Any] = [rrb.Spatial2DView(name="camera", origin="/camera")]
+    if top_camera:
+        left.append(rrb.Spatial2DView(name="top camera", origin="/camera_top"))
     if shapes:
         left.append(rrb.Spatial3DView(name="rod in the pipe (near the injector)",
                                       origin="/world",
@@ -508,7 +514,8 @@ def replay_blueprint_for(reader: RecordingReader, snaps: list[Any] | None = None
     shapes = list(reader.rods()) if snaps is None else snaps
     reach = max((float(np.max(s.centreline_m[0])) for s in shapes), default=0.3)
     d = d_pipe if math.isfinite(d_pipe) else 0.012
-    return replay_blueprint(min(reach, 0.6), d, shapes=bool(shapes))
+    top = bool(reader.message_count("top_frames"))
+    return replay_blueprint(min(reach, 0.6), d, shapes=bool(shapes), top_camera=top)
 
 
 @discards_unfinished
@@ -536,6 +543,8 @@ def replay(
         _replay_force(log, reader, at)
         _replay_injector(log, reader, at)
         _replay_frames(log, reader, at, progress)
+        if reader.message_count("top_frames"):  # a two-camera rig's top camera
+            _replay_frames(log, reader, at, progress, "top_frames", "/camera_top/image")
         _replay_rods(log, snaps, case_record, at)
         events = reader.events()
         if events:
@@ -579,22 +588,29 @@ def _replay_injector(log: Rerun, reader: RecordingReader, at: At) -> None:
     log.text_log("/injector/state", ts[change], ls[change], list(inj.state[change]))
 
 
-def _replay_frames(log: Rerun, reader: RecordingReader, at: At, progress: bool) -> None:
+def _replay_frames(
+    log: Rerun,
+    reader: RecordingReader,
+    at: At,
+    progress: bool,
+    channel: str = "frames",
+    entity: str = "/camera/image",
+) -> None:
     """The frames as recorded (JPEG), in batches so that memory stays bounded."""
-    frames: Any = reader.frames(decode=False)
+    frames: Any = reader.frames(decode=False, channel=channel)
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, total=reader.message_count("frames"), desc="frames", unit="fr")
+        frames = tqdm(frames, total=reader.message_count(channel), desc=channel, unit="fr")
     batch_t: list[int] = []
     batch: list[bytes] = []
     for frame in frames:
         batch_t.append(frame.t_ns)
         batch.append(frame.jpeg)
         if len(batch) >= 256:
-            log.images("/camera/image", *at(batch_t), batch)
+            log.images(entity, *at(batch_t), batch)
             batch_t, batch = [], []
-    log.images("/camera/image", *at(batch_t), batch)
+    log.images(entity, *at(batch_t), batch)
 
 
 def _replay_rods(log: Rerun, snaps: list[Any], case_record: dict[str, str], at: At) -> None:

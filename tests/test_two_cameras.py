@@ -132,3 +132,16 @@ def test_top_camera_config_is_checked():
         RigConfig().with_overrides({
             "camera.optics": "glass", "camera.optics_effect": "fresnel", "camera.optics_strength": 2
         })  # fmt: skip
+
+
+def test_replay_shows_both_cameras(recording, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from analysis.replay import replay
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(replay(recording, tmp_path / "r.rrd"))).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    with RecordingReader(recording) as r:
+        n_side, n_top = r.message_count("frames"), r.message_count("top_frames")
+    assert rows["/camera/image"] == n_side and rows["/camera_top/image"] == n_top
