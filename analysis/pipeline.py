@@ -107,8 +107,10 @@ class VideoOnset:
     """(frames, W): the tracked centre row per column, NaN where not seen."""
     camera: Any = None
     """The calibrated `sim.camera.CameraModel` (None when nothing was tracked)."""
+    side: VideoOnset | None = None
+    """A two-camera recording's side-view onset alone (`video_onset`)."""
     top: VideoOnset | None = None
-    """A two-camera recording's top-view onset (`video_onset`)."""
+    """A two-camera recording's top-view onset alone (`video_onset`)."""
 
     @property
     def determinable(self) -> bool:
@@ -468,10 +470,12 @@ def video_onset(
 
     A side view gives the onset by the mirror rule; a top view by refraction's
     magnification (`analysis.topview`). A two-camera recording (side on
-    /camera/image, top on /camera/top/image) uses both: the onset is the side view's
-    (the mirror rule needs no optics model), the top view's is kept in `top` and the
-    reason says how far apart they are; when the side view cannot tell (untracked),
-    the top view's stands.
+    /camera/image, top on /camera/top/image) uses both: the onset is that of the 3-D
+    centreline the two views reconstruct (`analysis.stereo.stereo_onset`: the
+    simulator's own criterion, z above top_height_fraction dr, held 3 frames), with
+    view "side+top"; each camera's own onset is kept (`side`, `top`) and the reason
+    gives all three; when the reconstruction finds none, the side view's stands (or
+    the top view's when the side view cannot be tracked).
     """
     from sim.recording import channels as ch
 
@@ -482,17 +486,60 @@ def video_onset(
     top = camera_onset(
         reader, run, case, length, channel=ch.TOP_FRAMES.key, keep_profiles=keep_profiles
     )
-    if first.status == Status.FOUND and top.status == Status.FOUND:
-        gap = ""
-        if first.l_m is not None and top.l_m is not None:
-            gap = f", the top view's {1e3 * (top.l_m - first.l_m):+.1f} mm from it"
-        reason = f"side view (mirror rule){gap}: {first.reason}"
-        return dataclasses.replace(first, reason=reason, top=top)
+    both = _stereo_onset(reader, run, case, length)
+    views = [
+        f"side view (mirror rule): {_onset_text(first, both)}",
+        f"top view (refraction): {_onset_text(top, both)}",
+    ]
+    if both is not None and both.found and both.t_ns is not None:
+        reason = "both cameras (3-D centreline above top_height_fraction dr); " + "; ".join(views)
+        return dataclasses.replace(
+            first,
+            status=Status.FOUND,
+            view="side+top",
+            reason=reason,
+            t_ns=int(both.t_ns),
+            l_m=both.injected_length_m,
+            x_m=None,
+            frame_index=both.frame_index,
+            subframe=None,
+            side=first,
+            top=top,
+        )
+    if first.status == Status.FOUND:
+        return dataclasses.replace(
+            first, reason="side view; " + "; ".join(views), side=first, top=top
+        )
     if first.status in (Status.UNTRACKED, Status.UNDETERMINABLE) and top.determinable:
-        reason = f"top view (refraction; the side view: {first.status}, {first.reason})"
-        return dataclasses.replace(top, reason=f"{reason}: {top.reason}", top=top)
-    note = f"; the top view: {top.status}" + (f" at {top.l_m:.4f} m" if top.l_m else "")
-    return dataclasses.replace(first, reason=first.reason + note, top=top)
+        return dataclasses.replace(top, reason="top view; " + "; ".join(views), side=first, top=top)
+    return dataclasses.replace(first, reason="; ".join(views), side=first, top=top)
+
+
+def _onset_text(one: VideoOnset, both: Any) -> str:
+    if one.status != Status.FOUND or one.l_m is None:
+        return f"{one.status} ({one.reason})"
+    text = f"l = {one.l_m:.4f} m"
+    if (
+        both is not None
+        and both.found
+        and both.frame_index is not None
+        and one.frame_index is not None
+    ):
+        text += f", {one.frame_index - both.frame_index:+d} frames from the 3-D onset"
+    return text
+
+
+def _stereo_onset(reader: RecordingReader, run: RunSpan, case: Case, length: InjectedLength) -> Any:
+    """The 3-D centreline's onset (`analysis.stereo.stereo_onset`), None if the two
+    cameras cannot be reconstructed."""
+    from analysis import stereo
+
+    starts = [r.start_ns for r in list_runs(reader)]
+    try:
+        rec = stereo.reconstruct_recording(reader, run=starts.index(run.start_ns))
+    except (AnalysisError, ConfigError, ValueError):
+        return None
+    return stereo.stereo_onset(rec, top_height_m(case), length)
 
 
 def camera_onset(

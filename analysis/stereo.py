@@ -397,3 +397,46 @@ def save_npz(result: StereoRun, path: Any, *, overwrite: str = "refuse") -> Any:
             theta_rms_rad=result.theta_rms_rad,
         )
     return final
+
+
+@dataclass(frozen=True)
+class StereoOnset:
+    """Helical initiation from the 3-D centreline: the engine's rule on the reconstructed
+    rod (`sim.events.helical_initiation`: the first of 3 frames in a row in which
+    `min_columns` neighbouring columns all lie above top_height_fraction dr)."""
+
+    found: bool
+    frame_index: int | None
+    """Index among `StereoRun.t_ns` of the first frame at the top."""
+    t_ns: int | None
+    """Sub-frame crossing time (the side frames' recorded stamps)."""
+    injected_length_m: float | None
+    height_m: np.ndarray
+    """(k,) per frame: the highest z that `min_columns` neighbouring columns all reach."""
+
+
+def stereo_onset(
+    result: StereoRun,
+    top_height_m: float,
+    injected_length_at: Any = None,
+    *,
+    min_columns: int = 5,
+) -> StereoOnset:
+    """The onset in a `reconstruct_recording` result (every frame: `every=1`), with the
+    simulator's criterion z >= top_height_m in world coordinates (`top_height_m`:
+    `analysis.pipeline.top_height_m(case)`)."""
+    from sim.events import helical_initiation
+
+    z = np.where(np.isfinite(result.z_m), result.z_m, -np.inf)
+    if z.shape[1] < min_columns or z.shape[0] == 0:
+        return StereoOnset(False, None, None, None, np.full(z.shape[0], np.nan))
+    windows = np.lib.stride_tricks.sliding_window_view(z, min_columns, axis=1).min(axis=2)
+    height = windows.max(axis=1)
+    height = np.where(np.isfinite(height), height, np.nan)
+    crossing = helical_initiation(result.t_ns, height, top_height_m)
+    if crossing is None:
+        return StereoOnset(False, None, None, None, height)
+    length = None
+    if injected_length_at is not None:
+        length = float(np.asarray(injected_length_at(np.array([crossing.t_ns]))).reshape(-1)[0])
+    return StereoOnset(True, crossing.index, crossing.t_ns, length, height)

@@ -93,15 +93,24 @@ def test_stereo_reconstructs_the_rod_within_half_a_millimetre(recording):
     assert seen.mean() > 0.5
 
 
-@pytest.mark.slow
-def test_both_cameras_give_the_onset_and_say_which_is_used(recording):
+def test_both_cameras_give_the_onset_of_the_3d_centreline(recording):
+    """With both cameras the onset is the reconstructed rod's, by the simulator's own
+    criterion (z above 0.95 dr, 3 frames): the frame in which the recorded rod first is
+    there; each camera's own onset is reported beside it."""
     a = pipeline.analyse(recording)
-    assert a.video.status == pipeline.Status.FOUND and a.video.view == "side", a.video.reason
-    assert a.video.top is not None and a.video.top.status == pipeline.Status.FOUND
-    assert a.video.reason.startswith("side view (mirror rule), the top view's")
-    assert a.l_h_source == "video" and a.l_h_m == a.video.l_m
-    # one trigger: the onsets' frames are comparable directly
-    assert abs(a.video.top.frame_index - a.video.frame_index) <= 10
+    v = a.video
+    assert v.status == pipeline.Status.FOUND and v.view == "side+top", v.reason
+    assert v.reason.startswith("both cameras (3-D centreline") and "side view" in v.reason
+    assert v.side is not None and v.side.status == pipeline.Status.FOUND
+    assert v.top is not None and v.top.status == pipeline.Status.FOUND
+    assert a.l_h_source == "video" and a.l_h_m == v.l_m
+    with RecordingReader(recording) as r:
+        span = pipeline.list_runs(r)[0]
+        exposures = np.array(
+            [f.device_t_ns for f in r.frames(span.inject_ns, span.end_ns + 1, decode=False)]
+        )
+    truth = int(np.searchsorted(exposures, a.shapes.t_h_ns))  # first frame at/after it
+    assert abs(v.frame_index - truth) <= 1
 
 
 def test_lockup_stereo_cli(recording, tmp_path, capsys):
