@@ -519,13 +519,9 @@ def _onset_text(one: VideoOnset, both: Any) -> str:
     if one.status != Status.FOUND or one.l_m is None:
         return f"{one.status} ({one.reason})"
     text = f"l = {one.l_m:.4f} m"
-    if (
-        both is not None
-        and both.found
-        and both.frame_index is not None
-        and one.frame_index is not None
-    ):
-        text += f", {one.frame_index - both.frame_index:+d} frames from the 3-D onset"
+    if both is not None and both.found and both.injected_length_m is not None:
+        # (in injected length: each camera's frames have their own clock map)
+        text += f", {1e3 * (one.l_m - both.injected_length_m):+.1f} mm from the 3-D onset"
     return text
 
 
