@@ -143,6 +143,9 @@ def test_sample_recording_has_every_channel():
     assert SAMPLE_PATH.stat().st_size < 5e6
     with RecordingReader(SAMPLE_PATH) as r:
         for spec in channels.CHANNELS:
+            if spec is channels.TOP_FRAMES:  # a two-camera rig's: not in a simulation's
+                assert r.message_count(spec.key) == 0
+                continue
             assert r.message_count(spec.key) > 0, spec.topic
         assert r.metadata["run"]["source"] == "simulation"
         kinds = {e.kind for e in r.events()}
