@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import math
 import os
 from collections.abc import Callable, Iterator
@@ -84,7 +85,7 @@ class RunSpan:
 
 @dataclass(frozen=True)
 class VideoOnset:
-    """Helical initiation from the side-view video (or why there is none)."""
+    """Helical initiation from the video (or why there is none)."""
 
     status: Status
     """found, not_reached, no_frames, undeterminable (a top view) or untracked (no
@@ -106,10 +107,14 @@ class VideoOnset:
     """(frames, W): the tracked centre row per column, NaN where not seen."""
     camera: Any = None
     """The calibrated `sim.camera.CameraModel` (None when nothing was tracked)."""
+    side: VideoOnset | None = None
+    """A two-camera recording's side-view onset alone (`video_onset`)."""
+    top: VideoOnset | None = None
+    """A two-camera recording's top-view onset alone (`video_onset`)."""
 
     @property
     def determinable(self) -> bool:
-        """False for a top view (and when nothing could be tracked)."""
+        """False when undeterminable or nothing could be tracked."""
         return self.status in (Status.FOUND, Status.NOT_REACHED)
 
 
@@ -462,16 +467,100 @@ def video_onset(
     rod's tip (`analysis.tracking.background_ahead_of_tip`). The camera is
     calibrated on that background (walls and injector edge), the nominal camera
     of the "camera" metadata supplying what the image cannot tell.
+
+    A side view gives the onset by the mirror rule; a top view by refraction's
+    magnification (`analysis.topview`). A two-camera recording (side on
+    /camera/image, top on /camera/top/image) uses both: the onset is that of the 3-D
+    centreline the two views reconstruct (`analysis.stereo.stereo_onset`: the
+    simulator's own criterion, z above top_height_fraction dr, held 3 frames), with
+    view "side+top"; each camera's own onset is kept (`side`, `top`) and the reason
+    gives all three; when the reconstruction finds none, the side view's stands (or
+    the top view's when the side view cannot be tracked).
     """
+    from sim.recording import channels as ch
+
+    first = camera_onset(reader, run, case, length, keep_profiles=keep_profiles)
+    top_record = reader.metadata.get(ch.METADATA_CAMERA_TOP)
+    if not top_record or not reader.message_count(ch.TOP_FRAMES.key):
+        return first
+    top = camera_onset(
+        reader, run, case, length, channel=ch.TOP_FRAMES.key, keep_profiles=keep_profiles
+    )
+    both = _stereo_onset(reader, run, case, length)
+    views = [
+        f"side view (mirror rule): {_onset_text(first, both)}",
+        f"top view (refraction): {_onset_text(top, both)}",
+    ]
+    if both is not None and both.found and both.t_ns is not None:
+        reason = "both cameras (3-D centreline above top_height_fraction dr); " + "; ".join(views)
+        return dataclasses.replace(
+            first,
+            status=Status.FOUND,
+            view="side+top",
+            reason=reason,
+            t_ns=int(both.t_ns),
+            l_m=both.injected_length_m,
+            x_m=None,
+            frame_index=both.frame_index,
+            subframe=None,
+            side=first,
+            top=top,
+        )
+    if first.status == Status.FOUND:
+        return dataclasses.replace(
+            first, reason="side view; " + "; ".join(views), side=first, top=top
+        )
+    if first.status in (Status.UNTRACKED, Status.UNDETERMINABLE) and top.determinable:
+        return dataclasses.replace(top, reason="top view; " + "; ".join(views), side=first, top=top)
+    return dataclasses.replace(first, reason="; ".join(views), side=first, top=top)
+
+
+def _onset_text(one: VideoOnset, both: Any) -> str:
+    if one.status != Status.FOUND or one.l_m is None:
+        return f"{one.status} ({one.reason})"
+    text = f"l = {one.l_m:.4f} m"
+    if both is not None and both.found and both.injected_length_m is not None:
+        # (in injected length: each camera's frames have their own clock map)
+        text += f", {1e3 * (one.l_m - both.injected_length_m):+.1f} mm from the 3-D onset"
+    return text
+
+
+def _stereo_onset(reader: RecordingReader, run: RunSpan, case: Case, length: InjectedLength) -> Any:
+    """The 3-D centreline's onset (`analysis.stereo.stereo_onset`), None if the two
+    cameras cannot be reconstructed."""
+    from analysis import stereo
+
+    starts = [r.start_ns for r in list_runs(reader)]
+    try:
+        rec = stereo.reconstruct_recording(reader, run=starts.index(run.start_ns))
+    except (AnalysisError, ConfigError, ValueError):
+        return None
+    return stereo.stereo_onset(rec, top_height_m(case), length)
+
+
+def camera_onset(
+    reader: RecordingReader,
+    run: RunSpan,
+    case: Case,
+    length: InjectedLength,
+    *,
+    channel: str = "frames",
+    keep_profiles: bool = False,
+) -> VideoOnset:
+    """Helical initiation from one camera's frames ("frames" or "top_frames", with the
+    metadata record "camera" or "camera_top"); `video_onset`'s docstring."""
     from analysis import onset as on
     from analysis.tracking import Tracker
     from sim.camera import CameraModel, render_background
+    from sim.recording import channels as ch
 
-    record = reader.metadata.get("camera")
+    key = ch.METADATA_CAMERA if channel == ch.FRAMES.key else ch.METADATA_CAMERA_TOP
+    record = reader.metadata.get(key)
     nominal = CameraModel.from_metadata(record) if record else CameraModel.for_case(case)
-    if nominal.view == "top":
-        return VideoOnset(Status.UNDETERMINABLE, view="top", reason=on.TOP_VIEW_REASON)
-    empty = [_grey(f.image) for f in reader.frames(run.start_ns, run.inject_ns)]
+    if channel == ch.TOP_FRAMES.key and nominal.view != "top":
+        nominal = dataclasses.replace(nominal, view="top")
+    frames_of = functools.partial(reader.frames, channel=channel)
+    empty = [_grey(f.image) for f in frames_of(run.start_ns, run.inject_ns)]
     if not empty and reader.metadata.get("run", {}).get("source") == "simulation":
         # A simulated run injects from its first frame; its empty pipe is known exactly.
         empty = [render_background(nominal, np.random.default_rng(0), noise=0.0)]
@@ -480,7 +569,7 @@ def video_onset(
         # columns ahead of its tip (the nominal camera says where the columns are).
         from analysis.tracking import background_ahead_of_tip
 
-        frames = ((_grey(f.image), length.at(f.t_ns)) for f in reader.frames(run.inject_ns))
+        frames = ((_grey(f.image), length.at(f.t_ns)) for f in frames_of(run.inject_ns))
         with contextlib.suppress(AnalysisError):
             empty = [background_ahead_of_tip(frames, nominal)]
     if not empty:
@@ -503,7 +592,7 @@ def video_onset(
         return VideoOnset(Status.UNTRACKED, view=nominal.view, reason=str(exc))
     t_list: list[int] = []
     profiles = []
-    for frame in reader.frames(run.inject_ns, run.end_ns + 1):
+    for frame in frames_of(run.inject_ns, run.end_ns + 1):
         t_list.append(frame.t_ns)
         profiles.append(tracker.track(_grey(frame.image)))
     t_ns = np.array(t_list, dtype=np.int64)
@@ -522,7 +611,17 @@ def video_onset(
     if not profiles:
         return base
     try:
-        found = on.detect_helical_onset(profiles, t_ns, length, camera=tracker.camera)
+        d = case.rod.diameter_m
+        if nominal.view == "top":
+            # "At the top" as the simulator defines it: z above top_height_fraction of dr,
+            # i.e. theta within pi - acos(-fraction) of pi.
+            tol = math.pi - math.acos(-case.numerics.top_height_fraction)
+            found = on.detect_helical_onset(
+                profiles, t_ns, length, camera=tracker.camera, rod_diameter_m=d,
+                top_tolerance_rad=tol,
+            )  # fmt: skip
+        else:
+            found = on.detect_helical_onset(profiles, t_ns, length, camera=tracker.camera)
         if found.rest_offset_px:
             # "At the top" as the simulator defines it: above top_height_fraction of the
             # way from the axis to the mirror image of the rest position.
