@@ -63,16 +63,20 @@ def test_the_rig_records_both_cameras_and_the_rod_they_show(recording):
         meta = r.metadata
         rods = list(r.rods())
         image = next(r.frames(channel=ch.TOP_FRAMES.key)).image
+        drops = sum(
+            int(e.value) for e in r.events() if e.kind == "fault" and "frames dropped" in e.text
+        )
     assert meta[ch.METADATA_CAMERA]["view"] == "side"
     assert meta[ch.METADATA_CAMERA_TOP]["view"] == "top"
     assert meta[ch.METADATA_CAMERA_TOP]["trigger"] == "camera"
     assert meta["run"]["rig.camera.optics"] == "glass"
     assert image.shape == (128, 640)
-    # one trigger: the same frame numbers at the same exposures
-    assert abs(len(side) - len(top)) <= 2 and len(side) > 300
+    # one trigger: the same frame numbers at the same exposures; the counts differ only by
+    # the frames each camera dropped (recorded as faults) and the two threads' last frames
+    assert abs(len(side) - len(top)) <= 2 + drops and len(side) > 300
     by_seq = {f.sequence: f.device_t_ns for f in top}
     pairs = [(f.device_t_ns, by_seq[f.sequence]) for f in side if f.sequence in by_seq]
-    assert len(pairs) >= len(side) - 2
+    assert len(pairs) >= len(side) - 2 - drops
     assert all(a == b for a, b in pairs)
     # the twin's rod at each side frame's exposure (frames drawn while the rod was in view)
     exposures = {f.device_t_ns for f in side}
