@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.engine.state import imperfection_curvature
+from sim.engine.symptoms import ROTATION_WARM_UP_M
 
 L_H_EXPERIMENT_M = 0.55
 """Section 5.1, D = 12 mm: the experiments' helical initiation length."""
@@ -31,6 +32,23 @@ def rows(path: Path) -> list[dict[str, str]]:
         return []
     with path.open(newline="") as fh:
         return [r for r in csv.DictReader(fh) if not r.get("error")]
+
+
+def onset_rows(path: Path) -> list[dict[str, str]]:
+    """`rows` less the runs whose helical initiation came before ROTATION_WARM_UP_M of
+    rod: the spurious-rotation check is off there, so a pinned rod's start-up flip of its
+    first centimetres onto the top of the pipe reads as a helix (printed, not averaged)."""
+    kept = []
+    for r in rows(path):
+        lh = f(r, "l_h_m")
+        if lh < ROTATION_WARM_UP_M:
+            p = json.loads(r["params"])
+            print(f"({path.stem}: seed {r['seed']}, D = {f(r, 'D_m') * 1e3:.1f} mm, "
+                  f"rms {p.get('numerics.imperfection_curvature_1_m', 0)}: l_h = {lh:.3f} m, "
+                  f"within the first {ROTATION_WARM_UP_M} m, left out)")  # fmt: skip
+            continue
+        kept.append(r)
+    return kept
 
 
 def f(r: dict[str, str], key: str) -> float:
@@ -119,7 +137,7 @@ def main(argv: list[str]) -> int:
             cells = " | ".join(f"{x:.3f}" for x in lh)
             print(f"| {el * 1e3:g} | {cells} | {np.nanmean(lh):.3f} |")
 
-    pinned = imperfection_table(rows(data / "imperfection-pinned.csv"))
+    pinned = imperfection_table(onset_rows(data / "imperfection-pinned.csv"))
     if pinned:
         print("\n## The same with the pinned injector (5 seeds)\n")
         print("| correlation (m) | rms kappa (1/m) | l_h mean (m) | min-max (m) |")
@@ -127,10 +145,14 @@ def main(argv: list[str]) -> int:
         for corr, amp, mean, lo, hi in pinned:
             print(f"| {corr:g} | {amp:g} | {mean:.3f} | {lo:.3f}-{hi:.3f} |")
         a = amplitude_for(pinned, pinned[0][0], L_H_EXPERIMENT_M)
-        print(f"\npinned: l_h = 0.55 m at rms {a:.2f} 1/m (chord deviation "
-              f"{chord_deviation_mm(a, pinned[0][0], lam12):.2f} mm over lambda)")  # fmt: skip
+        if math.isnan(a):
+            print(f"\npinned: the seed mean stays above 0.55 m up to rms {pinned[-1][1]:g} 1/m "
+                  f"({pinned[-1][2]:.3f} m there)")  # fmt: skip
+        else:
+            print(f"\npinned: l_h = 0.55 m at rms {a:.2f} 1/m (chord deviation "
+                  f"{chord_deviation_mm(a, pinned[0][0], lam12):.2f} mm over lambda)")  # fmt: skip
 
-    pinned_imp_pipes = rows(data / "imperfection-pinned-pipes.csv")
+    pinned_imp_pipes = onset_rows(data / "imperfection-pinned-pipes.csv")
     for title, pipe_rows in (("clamped", pipes), ("pinned, rotary inertia x 4", pinned_imp_pipes)):
         if not pipe_rows:
             continue

@@ -3,9 +3,9 @@ the Kirchhoff limit), 3 (the force before l_h at large clearance) and 5 (lock-up
 against Eq. 9, with and without material damping), from the results of the
 `kirchhoff`, `kirchhoff-d21`, `large-clearance`, `lockup-damping`,
 `lockup-damping-d6.6`, `lockup-damping-d33.6`, `lockup-damping-elements`,
-`lockup-pinned-imperfection`, `lockup-pinned-imperfection-long` and
-`imperfection-pinned-pipes-damped` studies (`lockup study NAME --workers 1 --out
-docs/data/NAME.csv`), and of `imperfection-pipes` and `pinned-pipes` (no
+`lockup-pinned-imperfection`, `lockup-pinned-imperfection-long`,
+`imperfection-pinned-pipes-damped` and `imperfection-pinned-pipes-ri1` studies
+(`lockup study NAME --workers 1 --out docs/data/NAME.csv`), and of `imperfection-pipes` and `pinned-pipes` (no
 imperfection) for the force before l_h at every pipe.
 
 Run: python docs/issue16_studies.py [DATA_DIR] [IMAGE_DIR]
@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from imperfection_study import f, grouped, rows
+from imperfection_study import f, grouped, onset_rows, rows
 
 from sim.model import G_STANDARD
 
@@ -229,10 +229,10 @@ def lockup_elements(data: Path) -> None:
 
 def pinned_damped(data: Path) -> None:
     """The pinned, wavy rod across the pipes: rotary inertia x 4 against tau = 3 ms."""
-    damped = rows(data / "imperfection-pinned-pipes-damped.csv")
+    damped = onset_rows(data / "imperfection-pinned-pipes-damped.csv")
     if not damped:
         return
-    heavy = [r for r in rows(data / "imperfection-pinned-pipes.csv")
+    heavy = [r for r in onset_rows(data / "imperfection-pinned-pipes.csv")
              if json.loads(r["params"]).get("numerics.imperfection_curvature_1_m") == 5.6]  # fmt: skip
     print("\n## imperfection-pinned-pipes-damped: pinned, 5.6 1/m rms, 5 seeds: rotary inertia x 4 "
           "(imperfection-pinned-pipes) against tau = 3 ms\n")  # fmt: skip
@@ -247,6 +247,29 @@ def pinned_damped(data: Path) -> None:
         print(f"| {d * 1e3:.1f} | {la:.3f} | {la / lam / eq21:.2f} | {len(b)} | {lb:.3f} | "
               f"{spread(b, 'l_h_m')} | {lb / lam / eq21:.2f} | {1e3 * mean(b, 'P_h_before_n'):.1f} | "
               f"{1e3 * f(b[0], 'P_h_theory_n'):.1f} |")  # fmt: skip
+
+
+def pinned_own_inertia(data: Path) -> None:
+    """The pinned, wavy rod across the pipes at the rod's own rotary inertia, undamped:
+    is rotary inertia x 4 still needed now that the guide gets the upstream couple?"""
+    runs = _all_rows(data / "imperfection-pinned-pipes-ri1.csv")
+    if not runs:
+        return
+    print("\n## imperfection-pinned-pipes-ri1: pinned, 5.6 1/m rms, rotary inertia x 1, no damping, "
+          "5 seeds\n")  # fmt: skip
+    print("| D mm | runs | reach l_h | l_h (m) | stopped by the spurious-rotation check at l (m) |")
+    print("|---|---|---|---|---|")
+    for d in sorted({f(r, "D_m") for r in runs}):
+        g = [r for r in runs if f(r, "D_m") == d]
+        ok = [r for r in g if not r.get("error")]
+        stops = sorted(
+            float(r["error"].split("injected length ")[1].split(" m")[0])
+            for r in g
+            if "injected length" in r.get("error", "")
+        )
+        lh = ", ".join(f"{f(r, 'l_h_m'):.3f}" for r in ok) or "-"
+        st = ", ".join(f"{x:.3f}" for x in stops) or "-"
+        print(f"| {d * 1e3:.1f} | {len(g)} | {len(ok)} | {lh} | {st} |")
 
 
 def pinned_lockup(data: Path) -> None:
@@ -398,6 +421,7 @@ def main(argv: list[str]) -> int:
     lockup_elements(data)
     pinned_lockup(data)
     pinned_damped(data)
+    pinned_own_inertia(data)
     figures(kir, lock, images, data)
     return 0
 
