@@ -1,7 +1,7 @@
 """The README's tables and figure for issue 16 (why the simulated rod buckles late),
 from the results of the `imperfection`, `imperfection-pipes`, `lh-attribution`,
-`lh-attribution-d21`, `imperfection-pinned`, `imperfection-elements`
-and `pinned-pipes` studies (`lockup study NAME --out docs/data/NAME.csv`).
+`lh-attribution-d21`, `imperfection-pinned`, `imperfection-pinned-large`,
+`imperfection-elements` and `pinned-pipes` studies (`lockup study NAME --out docs/data/NAME.csv`).
 
 Run: python docs/imperfection_study.py [DATA_DIR] [OUT.png]
      (default docs/data and docs/images/imperfection.png); prints the tables.
@@ -137,7 +137,10 @@ def main(argv: list[str]) -> int:
             cells = " | ".join(f"{x:.3f}" for x in lh)
             print(f"| {el * 1e3:g} | {cells} | {np.nanmean(lh):.3f} |")
 
-    pinned = imperfection_table(onset_rows(data / "imperfection-pinned.csv"))
+    pinned = imperfection_table(
+        onset_rows(data / "imperfection-pinned.csv")
+        + onset_rows(data / "imperfection-pinned-large.csv")
+    )
     if pinned:
         print("\n## The same with the pinned injector (5 seeds)\n")
         print("| correlation (m) | rms kappa (1/m) | l_h mean (m) | min-max (m) |")

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from imperfection_study import f, grouped, onset_rows, rows
 
+from sim.engine.symptoms import ROTATION_WARM_UP_M
 from sim.model import G_STANDARD
 
 L_L_EXPERIMENT_D12_M = 0.75
@@ -267,7 +268,14 @@ def pinned_own_inertia(data: Path) -> None:
             for r in g
             if "injected length" in r.get("error", "")
         )
-        lh = ", ".join(f"{f(r, 'l_h_m'):.3f}" for r in ok) or "-"
+        lh = (
+            ", ".join(
+                f"{f(r, 'l_h_m'):.3f}"
+                + (" (start-up flip)" if f(r, "l_h_m") < ROTATION_WARM_UP_M else "")
+                for r in ok
+            )
+            or "-"
+        )
         st = ", ".join(f"{x:.3f}" for x in stops) or "-"
         print(f"| {d * 1e3:.1f} | {len(g)} | {len(ok)} | {lh} | {st} |")
 

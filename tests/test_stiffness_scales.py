@@ -76,7 +76,7 @@ def test_pinned_injector_with_a_natural_curvature_starts():
         ("lockup-damping", 54), ("lockup-damping-d6.6", 9), ("lockup-damping-d33.6", 9),
         ("lockup-pinned-imperfection", 10), ("lockup-pinned-imperfection-long", 10),
         ("lockup-damping-elements", 12), ("imperfection-pinned-pipes-damped", 30),
-        ("imperfection-pinned-pipes-ri1", 30),
+        ("imperfection-pinned-pipes-ri1", 30), ("imperfection-pinned-large", 10),
     ],
 )  # fmt: skip
 def test_issue16_specs_expand(name, runs):
