@@ -58,6 +58,9 @@ NEIGHBOURS = 6
 """Columns either side whose running median an edge is checked against."""
 EDGE_JUMP_PX = 0.35
 """An edge this far off its neighbours' median (and the other edge not) is replaced."""
+EDGE_MODE = 0
+SHORT_PX = 99.0
+"""At a wall, a silhouette this much narrower than the model's has lost its outer edge."""
 SATURATED_DN = 250.0
 """Background pixels this bright (a specular stripe) carry no measurement."""
 
@@ -559,6 +562,63 @@ def _crossing(s: np.ndarray, near: int, lo: int, hi: int, level: float, rising: 
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _edge_integral(
+    a: np.ndarray, guess: float, d: int, r: int, lo: int, hi: int, limit: float
+) -> float:
+    """Subpixel row of a blurred edge of the absorption `a` by conservation of its
+    integral: the sum of a over 2 r + 1 rows around `guess` equals that of an unblurred
+    step from the outside level (the mean of the two rows beyond the window) to the
+    inside line (fitted to the rows past the blur, up to `limit`), whatever the blur's
+    shape as long as it is symmetric and shorter than r. d = +1: the inside lies at
+    larger rows (the top edge), -1: at smaller rows. -1.0 where the window leaves
+    [lo, hi]."""
+    e = int(math.floor(guess + 0.5))
+    if e - r - 1 < lo or e + r + 1 > hi:
+        return -1.0
+    total = 0.0
+    for u in range(-r, r + 1):
+        total += a[e + d * u]
+    c = 0.5 * (a[e - d * (r + 1)] + a[e - d * r])
+    # Inside line alpha + beta u over u = r - 1 .. r + 2 (not beyond the limit).
+    n = 0
+    su = 0.0
+    sv = 0.0
+    suu = 0.0
+    suv = 0.0
+    for u in range(r - 1, r + 3):
+        row = e + d * u
+        if row < lo or row > hi or d * (row - limit) > 0:
+            break
+        v = a[row]
+        n += 1
+        su += u
+        sv += v
+        suu += u * u
+        suv += u * v
+    if n == 0:
+        return -1.0
+    if n >= 2:
+        beta = (n * suv - su * sv) / (n * suu - su * su)
+        alpha = (sv - beta * su) / n
+    else:
+        beta = 0.0
+        alpha = sv
+    # c (tau - v1) + alpha (v2 - tau) + beta (v2^2 - tau^2) / 2 = total, v1,2 = -+(r + 1/2).
+    v1 = -r - 0.5
+    v2 = r + 0.5
+    tau = 0.0
+    for _ in range(4):
+        f = c * (tau - v1) + alpha * (v2 - tau) + 0.5 * beta * (v2 * v2 - tau * tau) - total
+        df = c - alpha - beta * tau
+        if df >= 0.0:
+            return -1.0  # no step from outside to inside
+        tau -= f / df
+        if tau < v1 or tau > v2:
+            return -1.0
+    return e + d * tau
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _track_columns(
     image: np.ndarray,
     mean: np.ndarray,
@@ -581,10 +641,10 @@ def _track_columns(
     """Per column: the rod's two edges (`track_frame`); image, mean and inverse are
     transposed crops (W, rows)."""
     cols, rows = image.shape
-    a = np.empty(rows)
-    good = np.empty(rows, dtype=np.bool_)
-    s = np.empty(rows)
-    g = np.empty(rows)
+    a = np.zeros(rows)
+    good = np.zeros(rows, dtype=np.bool_)
+    s = np.zeros(rows)
+    g = np.zeros(rows)
     ups = np.empty(32, dtype=np.int64)
     downs = np.empty(32, dtype=np.int64)
     for j in range(cols):
@@ -688,11 +748,23 @@ def _track_columns(
         in_b = s[max(bb - 2, mid)]
         for i in range(max(bb - reach, mid), bb - 1):
             in_b = max(in_b, s[i])
-        top = _crossing(s, bt, bt - reach, min(bt + reach, mid), 0.5 * (out_t + in_t), True)
-        bottom = _crossing(s, bb, max(bb - reach, mid), bb + reach, 0.5 * (out_b + in_b), False)
+        # (Both searches stay inside the band: beyond it s holds other columns' values.)
+        top = _crossing(
+            s, bt, max(bt - reach, lo), min(bt + reach, mid), 0.5 * (out_t + in_t), True
+        )
+        bottom = _crossing(
+            s, bb, max(bb - reach, mid), min(bb + reach, hi), 0.5 * (out_b + in_b), False
+        )
         if top < 0.0 or bottom < 0.0:
             status[j] = 5
             continue
+        half_w = 0.5 * (bottom + top)
+        t2 = _edge_integral(a, top, 1, reach, lo, hi, half_w)
+        b2 = _edge_integral(a, bottom, -1, reach, lo, hi, half_w)
+        if EDGE_MODE == 1 and t2 >= 0.0 and abs(t2 - top) < 1.5:
+            top = t2
+        if EDGE_MODE == 1 and b2 >= 0.0 and abs(b2 - bottom) < 1.5:
+            bottom = b2
         # An edge next to unusable pixels is doubtful (bit 1: top, bit 2: bottom).
         for i in range(max(int(top) - reach, lo), min(int(top) + reach + 1, hi + 1)):
             if not good[i]:
@@ -766,6 +838,120 @@ def _running_median(values: np.ndarray, k: int = 3) -> np.ndarray:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _detrended_median(values: np.ndarray, usable: np.ndarray, k: int) -> np.ndarray:
+    """Per element: the median over its usable neighbours within k of value minus local
+    slope times offset, the slope being the median of the adjacent differences (robust
+    to single outliers, and unbiased for a sloping line also at the ends)."""
+    n = values.size
+    diff = np.full(n, np.nan)
+    for i in range(n - 1):
+        if usable[i] and usable[i + 1]:
+            diff[i] = values[i + 1] - values[i]
+    slope = _running_median(diff, k)
+    out = np.full(n, np.nan)
+    buf = np.empty(2 * k + 1)
+    for j in range(n):
+        sl = slope[j] if slope[j] == slope[j] else 0.0
+        m = 0
+        for i in range(max(j - k, 0), min(j + k + 1, n)):
+            if not usable[i]:
+                continue
+            v = values[i] - sl * (i - j)
+            p = m
+            while p > 0 and buf[p - 1] > v:
+                buf[p] = buf[p - 1]
+                p -= 1
+            buf[p] = v
+            m += 1
+        if m > 0:
+            out[j] = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _edge_line_fit(
+    values: np.ndarray,
+    usable: np.ndarray,
+    k: int,
+    fit: np.ndarray,
+    slope: np.ndarray,
+    inlier: np.ndarray,
+    support: np.ndarray,
+) -> None:
+    """One edge's rows along the columns, fitted robustly: a column's edge is an outlier
+    when it leaves the running median of its 2 k + 1 neighbours by more than 4 robust
+    sigmas (at least 0.2, at most 0.6 px: chalk or dust on it); then per column a
+    quadratic in the column, least squares over the inliers within k with tricube
+    weights (the edge is smooth over a rod's width: a rod bends over centimetres).
+    support: 2 where inliers lie on both sides (or the column is one), 1 one side, 0."""
+    n = values.size
+    med = _detrended_median(values, usable, k)
+    dev = np.full(n, np.nan)
+    m = 0
+    for j in range(n):
+        if usable[j] and med[j] == med[j]:
+            dev[m] = abs(values[j] - med[j])
+            m += 1
+    thr = 0.4
+    if m > 4:
+        scale = 1.4826 * np.median(dev[:m])
+        thr = min(max(4.0 * scale, 0.2), 0.6)
+    for j in range(n):
+        inlier[j] = usable[j] and med[j] == med[j] and abs(values[j] - med[j]) <= thr
+    for j in range(n):
+        fit[j] = np.nan
+        slope[j] = np.nan
+        support[j] = 0
+        s0 = s1 = s2 = s3 = s4 = 0.0
+        t0 = t1 = t2 = 0.0
+        left = right = False
+        cnt = 0
+        for i in range(max(j - k, 0), min(j + k + 1, n)):
+            if not inlier[i]:
+                continue
+            d = float(i - j)
+            q = abs(d) / (k + 1)
+            w = (1.0 - q * q * q) ** 3
+            s0 += w
+            s1 += w * d
+            s2 += w * d * d
+            s3 += w * d * d * d
+            s4 += w * d * d * d * d
+            v = values[i]
+            t0 += w * v
+            t1 += w * v * d
+            t2 += w * v * d * d
+            cnt += 1
+            if i < j:
+                left = True
+            elif i > j:
+                right = True
+        if cnt < 3:
+            continue
+        support[j] = 2 if (inlier[j] or (left and right)) else 1
+        # Quadratic if it is well determined, else a line.
+        det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+        if cnt >= 5 and (inlier[j] or (left and right)) and abs(det) > 1e-9 * s0 * s2 * s4:
+            a0 = (
+                t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
+            ) / det
+            a1 = (
+                s0 * (t1 * s4 - t2 * s3) - t0 * (s1 * s4 - s3 * s2) + s2 * (s1 * t2 - t1 * s2)
+            ) / det
+            fit[j] = a0
+            slope[j] = a1
+        else:
+            den = s0 * s2 - s1 * s1
+            if abs(den) < 1e-12:
+                fit[j] = t0 / s0
+                slope[j] = 0.0
+            else:
+                a1 = (s0 * t1 - s1 * t0) / den
+                fit[j] = (t0 - a1 * s1) / s0
+                slope[j] = a1
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _centre_kernel(
     top: np.ndarray,
     bottom: np.ndarray,
@@ -780,90 +966,92 @@ def _centre_kernel(
     w_tab: np.ndarray,
     margin: float,
     k: int,
-    jump: float,
     centre: np.ndarray,
     width: np.ndarray,
 ) -> None:
     """The rules of `_centres`, column by column (status updated in place)."""
     n = top.size
     ok = status == 0
-    t_med = _running_median(np.where(ok, top, np.nan), k)
-    b_med = _running_median(np.where(ok, bottom, np.nan), k)
-    for j in range(n):
-        width[j] = bottom[j] - top[j]
-        centre[j] = 0.5 * (top[j] + bottom[j])
-        if not ok[j] or j < k or j >= n - k:
-            continue  # at the image's ends the window is one-sided: no line to leave
-        t_off = abs(top[j] - t_med[j]) > jump
-        b_off = abs(bottom[j] - b_med[j]) > jump
-        if t_off and not b_off:
-            doubt[j] |= 1
-        elif b_off and not t_off:
-            doubt[j] |= 2
-        elif t_off and b_off:
-            doubt[j] = 3
-    clean = np.where(ok & (doubt == 0), width, np.nan)
-    local = _running_median(clean, k)
-    # Beyond the window: between the nearest clean columns.
-    last = -1
-    for j in range(n):
-        if clean[j] == clean[j]:
-            if last >= 0 and j - last > 1:
-                for m in range(last + 1, j):
-                    if local[m] != local[m]:
-                        f = (m - last) / (j - last)
-                        local[m] = clean[last] * (1 - f) + clean[j] * f
-            elif last < 0:
-                for m in range(j):
-                    if local[m] != local[m]:
-                        local[m] = clean[j]
-            last = j
-    if last >= 0:
-        for m in range(last + 1, n):
-            if local[m] != local[m]:
-                local[m] = clean[last]
+    use_t = np.zeros(n, dtype=np.bool_)
+    use_b = np.zeros(n, dtype=np.bool_)
+    hw_model = np.full(n, np.nan)
+    wall_t = np.zeros(n, dtype=np.bool_)
+    wall_b = np.zeros(n, dtype=np.bool_)
     for j in range(n):
         if not ok[j]:
             continue
         # Slope of the rod in the image from the neighbours' midpoints.
         a = j - 1 if j > 0 and ok[j - 1] else j
         b = j + 1 if j < n - 1 and ok[j + 1] else j
-        slope = 0.0
-        if b > a:  # from the edges' midpoints (centre[] is being overwritten)
-            slope = 0.5 * (top[b] + bottom[b] - top[a] - bottom[a]) / (b - a)
-        stretch = math.sqrt(1.0 + slope * slope)
+        sl = 0.0
+        if b > a:
+            sl = 0.5 * (top[b] + bottom[b] - top[a] - bottom[a]) / (b - a)
+        stretch = math.sqrt(1.0 + sl * sl)
         weak_top = not (step_top[j] >= 0.7 * step_bottom[j])
         weak_bottom = not (step_bottom[j] >= 0.7 * step_top[j])
-        c = centre[j]
-        use_top = use_bottom = near_top = near_bottom = False
-        hw_sub = 0.0
+        c = 0.5 * (top[j] + bottom[j])
+        hw = 0.0
+        near_top = near_bottom = False
         for _ in range(2):
             f = (axis[j] - c - h_tab_px[0]) / (h_tab_px[1] - h_tab_px[0])
             f = min(max(f, 0.0), w_tab.size - 1.001)
             i0 = int(f)
             hw = (w_tab[i0] + (f - i0) * (w_tab[i0 + 1] - w_tab[i0])) * stretch
-            near_bottom = (top[j] + 2 * hw > wall_bottom[j] - margin) and weak_bottom
-            near_top = (bottom[j] - 2 * hw < wall_top[j] + margin) and weak_top
-            use_top = ((doubt[j] == 2) or near_bottom) and not near_top and (doubt[j] & 1) == 0
-            use_bottom = ((doubt[j] == 1) or near_top) and not near_bottom and (doubt[j] & 2) == 0
-            near = near_top or near_bottom
-            hw_sub = hw if (near or local[j] != local[j]) else 0.5 * local[j]
-            if use_top:
-                c = top[j] + hw_sub
-            elif use_bottom:
-                c = bottom[j] - hw_sub
-            else:
-                c = 0.5 * (top[j] + bottom[j])
-        lost = doubt[j] == 3 or (near_top and near_bottom)
-        lost = lost or (doubt[j] != 0 and not (use_top or use_bottom))
-        if lost and abs(width[j] - 2 * hw) < 0.5 and not (near_top and near_bottom):
-            # Both edges in doubt but a plausible width apart: their middle.
-            lost = False
-            c = 0.5 * (top[j] + bottom[j])
-        centre[j] = c
-        if use_top or use_bottom:
-            width[j] = 2 * hw_sub
-        if lost:
+            # At a wall the outer edge is used only if it is as strong as the inner one
+            # and not cut short (the wall's darkening behind a lit rod moves it inwards).
+            short = 2 * hw - (bottom[j] - top[j]) > SHORT_PX
+            near_bottom = (top[j] + 2 * hw > wall_bottom[j] - margin) and (weak_bottom or short)
+            near_top = (bottom[j] - 2 * hw < wall_top[j] + margin) and (weak_top or short)
+            if near_bottom and not near_top:
+                c = top[j] + hw
+            elif near_top and not near_bottom:
+                c = bottom[j] - hw
+        hw_model[j] = hw
+        wall_t[j] = near_top
+        wall_b[j] = near_bottom
+        use_t[j] = not near_top and (doubt[j] & 1) == 0
+        use_b[j] = not near_bottom and (doubt[j] & 2) == 0
+    t_fit = np.empty(n)
+    t_slope = np.empty(n)
+    t_in = np.empty(n, dtype=np.bool_)
+    t_sup = np.empty(n, dtype=np.int64)
+    b_fit = np.empty(n)
+    b_slope = np.empty(n)
+    b_in = np.empty(n, dtype=np.bool_)
+    b_sup = np.empty(n, dtype=np.int64)
+    _edge_line_fit(top, use_t, k, t_fit, t_slope, t_in, t_sup)
+    _edge_line_fit(bottom, use_b, k, b_fit, b_slope, b_in, b_sup)
+    # The rod's width where both edges are inliers, smoothed the same way.
+    both = t_in & b_in
+    w_raw = bottom - top
+    w_fit = np.empty(n)
+    w_slope = np.empty(n)
+    w_in = np.empty(n, dtype=np.bool_)
+    w_sup = np.empty(n, dtype=np.int64)
+    _edge_line_fit(w_raw, both, 2 * k, w_fit, w_slope, w_in, w_sup)
+    for j in range(n):
+        centre[j] = np.nan
+        width[j] = np.nan
+        if not ok[j]:
+            continue
+        have_t = t_sup[j] == 2
+        have_b = b_sup[j] == 2
+        if wall_t[j] or wall_b[j]:
+            w = 2.0 * hw_model[j]
+        elif w_sup[j] >= 1:
+            w = w_fit[j]
+        else:
+            w = 2.0 * hw_model[j]
+        if have_t and have_b and not (wall_t[j] or wall_b[j]):
+            centre[j] = 0.5 * (t_fit[j] + b_fit[j])
+            width[j] = b_fit[j] - t_fit[j]
+        elif have_t and not wall_t[j]:
+            centre[j] = t_fit[j] + 0.5 * w
+            width[j] = w
+        elif have_b and not wall_b[j]:
+            centre[j] = b_fit[j] - 0.5 * w
+            width[j] = w
+        else:
             status[j] = 5
 
 
@@ -911,7 +1099,6 @@ def _centres(
         w_tab,
         bg.reach_px + 1.5,
         NEIGHBOURS,
-        EDGE_JUMP_PX,
         centre,
         width,
     )

@@ -520,7 +520,7 @@ def _pixel_mean(
     injector_transmission,
 ):  # type: ignore[no-untyped-def]
     """Mean radiance of ss_v x ss_u rays over one pixel and the exposure's sub-frames, and
-    whether some rays hit the rod and others did not."""
+    the fraction of them that hit the rod."""
     total = 0.0
     hits = 0
     for a in range(ss_v):
@@ -562,7 +562,7 @@ def _pixel_mean(
                 total += v
                 hits += hit
     n = ss_v * ss_u * x_shifts.size
-    return total / n, 0 < hits < n
+    return total / n, hits / n
 
 
 @numba.njit(cache=True)
@@ -603,6 +603,38 @@ def _render(
 ) -> None:
     """Mean radiance (relative to the back-light) over ss_v x ss_u rays per pixel, and over
     the sub-frames of the exposure (the rod shifted by each of x_shifts)."""
+    args = (
+        pixel,
+        field_start,
+        centre_col,
+        cos_r,
+        sin_r,
+        side,
+        ri,
+        ro,
+        tab_h0,
+        tab_dh,
+        t_bg,
+        t_near,
+        t_far,
+        t_alpha,
+        cross,
+        count,
+        cx0,
+        cdx,
+        x_shifts,
+        radius,
+        params,
+        dust_n,
+        dust_f,
+        dust_geo,
+        chalk,
+        chalk_geo,
+        injector_transmission,
+    )
+    # First pass: every pixel at the base sampling, and the fraction of rays on the rod.
+    frac = np.zeros((height, width))
+    near = np.zeros((height, width), dtype=np.bool_)
     for row in range(height):
         for col in range(width):
             # Skip pixels far outside the pipe quickly (their rays see the board).
@@ -614,42 +646,30 @@ def _render(
                 xx = field_start + (centre_col + xi + 0.5) * pixel
                 out[row, col] = injector_transmission if xx < 0 else 1.0
                 continue
-            args = (
-                pixel,
-                field_start,
-                centre_col,
-                cos_r,
-                sin_r,
-                side,
-                ri,
-                ro,
-                tab_h0,
-                tab_dh,
-                t_bg,
-                t_near,
-                t_far,
-                t_alpha,
-                cross,
-                count,
-                cx0,
-                cdx,
-                x_shifts,
-                radius,
-                params,
-                dust_n,
-                dust_f,
-                dust_geo,
-                chalk,
-                chalk_geo,
-                injector_transmission,
-            )
-            value, mixed = _pixel_mean(du, dv, ss_v, ss_u, *args)
-            # Pixels crossed by a wall or by the rod's edge: 4x the rays along the rows.
+            near[row, col] = True
+            value, frac[row, col] = _pixel_mean(du, dv, ss_v, ss_u, *args)
+            out[row, col] = value
+    # Second pass, 4 x the rays along the rows: pixels crossed
+    # by a wall, by the rod's edge (some rays on the rod, some not) and their
+    # neighbours (an edge within 1 / (2 ss_v) of a pixel's border hits none of its rays).
+    for row in range(height):
+        for col in range(width):
+            if not near[row, col]:
+                continue
+            du = col - centre_col
+            dv = axis_row - row
+            eta = -du * sin_r + dv * cos_r
             e_hi = (abs(eta) + 1.0) * pixel
             e_lo = (abs(eta) - 1.0) * pixel
-            if mixed or (e_lo < ri < e_hi) or (e_lo < ro < e_hi):
+            f = frac[row, col]
+            refine = (0.0 < f < 1.0) or (e_lo < ri < e_hi) or (e_lo < ro < e_hi)
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                r2, c2 = row + dr, col + dc
+                if 0 <= r2 < height and 0 <= c2 < width and near[r2, c2] and frac[r2, c2] != f:
+                    refine = True
+            if refine:
                 value, _ = _pixel_mean(du, dv, 4 * ss_v, ss_u, *args)
-            out[row, col] = value
+                out[row, col] = value
 
 
 @numba.njit(cache=True)
