@@ -60,6 +60,13 @@ EDGE_JUMP_PX = 0.35
 """An edge this far off its neighbours' median (and the other edge not) is replaced."""
 EDGE_MODE = 0
 SHORT_PX = 99.0
+MAX_EDGE_DEV_PX = 0.6
+"""An edge further than this from its neighbours' line is always an outlier."""
+WIDTH_TOL_PX = 0.3
+"""A silhouette this much wider or narrower than its neighbours' has one bad edge."""
+WEAK_STEP = 0.8
+"""An edge whose step is under this fraction of the frame's typical step is doubtful."""
+"""A silhouette this much wider or narrower than its neighbours' has one bad edge."""
 """At a wall, a silhouette this much narrower than the model's has lost its outer edge."""
 SATURATED_DN = 250.0
 """Background pixels this bright (a specular stripe) carry no measurement."""
@@ -439,12 +446,19 @@ class Background:
 
 
 def prepare_background(
-    background: np.ndarray, camera: CameraModel, *, blur_px: float = 1.0
+    background: np.ndarray, camera: CameraModel, *, blur_px: float = 1.0, per_pixel: bool = False
 ) -> Background:
     """Crop, inverse background and search bands for `track_frame`.
 
     `blur_px` (the Gaussian blur found by the wall fit, if any) sets how far from
-    an edge its plateau levels are read.
+    an edge its plateau levels are read. The absorption is the light the rod takes
+    away relative to the back-light: with `per_pixel` (a background the glass's
+    optics explain, `Calibration.walls == "optics"`) relative to the empty pipe pixel
+    by pixel, which divides out the Fresnel losses of the near wall that the rod's
+    own light suffers as well, and dust on the glass; otherwise relative to a smooth
+    back-light (per column a quadratic fitted to the interior), because dividing by
+    a background with sharp steps (piecewise-constant glass bands) distorts a blurred
+    edge next to them.
     """
     bg = np.asarray(background, dtype=np.float32)
     if bg.shape != (camera.height_px, camera.width_px):
@@ -467,7 +481,10 @@ def prepare_background(
         raise AnalysisError("background too dark inside the pipe: is the back-light on?")
     stripe = _stripe(crop)
     usable = (crop >= 2.0) & (crop < SATURATED_DN) & (stripe < crop - stripe)
-    inverse = np.where(usable, 1.0 / np.maximum(crop - stripe, 1.0), 0.0).astype(np.float32)
+    level = crop - stripe
+    if not per_pixel:
+        level = _smooth_backlight(level, top - row0, bottom - row0)
+    inverse = np.where(usable, 1.0 / np.maximum(level, 1.0), 0.0).astype(np.float32)
     band_lo = np.maximum(np.ceil(top - SPILL_PX) - row0, 0).astype(np.int64)
     band_hi = np.minimum(np.floor(bottom + SPILL_PX) - row0, row1 - row0).astype(np.int64)
     sigma = math.sqrt(max(blur_px, 0.3) ** 2 + 0.5)  # with the tracker's [1, 2, 1] smoothing
@@ -485,6 +502,28 @@ def prepare_background(
         wall_top_px=top - row0,
         wall_bottom_px=bottom - row0,
     )
+
+
+def _smooth_backlight(crop: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> np.ndarray:
+    """Per column a quadratic in the row fitted to the interior away from the walls (a
+    robust fit: dust and the stripe are left out), over the whole crop."""
+    rows = np.arange(crop.shape[0], dtype=float)[:, None]
+    mid = 0.5 * (top + bottom)
+    half = 0.5 * (bottom - top)
+    t = (rows - mid[None, :]) / half[None, :]
+    weight = ((rows > top + FIT_MARGIN_PX) & (rows < bottom - FIT_MARGIN_PX)).astype(float)
+    design = np.stack([np.ones_like(t), t, t * t])
+    data = crop.astype(float)
+    for _ in range(3):
+        normal = np.einsum("irw,jrw,rw->wij", design, design, weight)
+        rhs = np.einsum("irw,rw,rw->wi", design, weight, data)
+        coef = np.linalg.solve(normal + 1e-9 * np.eye(3), rhs[..., None])[..., 0]
+        light = np.einsum("irw,wi->rw", design, coef)
+        res = data - light
+        inside = weight > 0
+        scale = 1.4826 * np.median(np.abs(res[inside])) + 1e-6
+        weight = (inside & (np.abs(res) < 4 * scale)).astype(float)
+    return light.astype(np.float32)
 
 
 def _stripe(crop: np.ndarray) -> np.ndarray:
@@ -869,35 +908,44 @@ def _detrended_median(values: np.ndarray, usable: np.ndarray, k: int) -> np.ndar
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _edge_line_fit(
-    values: np.ndarray,
-    usable: np.ndarray,
-    k: int,
-    fit: np.ndarray,
-    slope: np.ndarray,
-    inlier: np.ndarray,
-    support: np.ndarray,
+def _edge_inliers(
+    values: np.ndarray, usable: np.ndarray, k: int, inlier: np.ndarray, dev: np.ndarray
 ) -> None:
-    """One edge's rows along the columns, fitted robustly: a column's edge is an outlier
-    when it leaves the running median of its 2 k + 1 neighbours by more than 4 robust
-    sigmas (at least 0.2, at most 0.6 px: chalk or dust on it); then per column a
-    quadratic in the column, least squares over the inliers within k with tricube
-    weights (the edge is smooth over a rod's width: a rod bends over centimetres).
-    support: 2 where inliers lie on both sides (or the column is one), 1 one side, 0."""
+    """A column's edge is an outlier when it leaves the detrended median of its 2 k + 1
+    neighbours by more than 4 robust sigmas (at least 0.2, at most MAX_EDGE_DEV_PX:
+    chalk or dust on it). dev: the signed departure (NaN where not usable)."""
     n = values.size
     med = _detrended_median(values, usable, k)
-    dev = np.full(n, np.nan)
+    absdev = np.empty(n)
     m = 0
     for j in range(n):
+        dev[j] = np.nan
         if usable[j] and med[j] == med[j]:
-            dev[m] = abs(values[j] - med[j])
+            dev[j] = values[j] - med[j]
+            absdev[m] = abs(dev[j])
             m += 1
     thr = 0.4
     if m > 4:
-        scale = 1.4826 * np.median(dev[:m])
-        thr = min(max(4.0 * scale, 0.2), 0.6)
+        scale = 1.4826 * np.median(absdev[:m])
+        thr = min(max(4.0 * scale, 0.2), MAX_EDGE_DEV_PX)
     for j in range(n):
-        inlier[j] = usable[j] and med[j] == med[j] and abs(values[j] - med[j]) <= thr
+        inlier[j] = dev[j] == dev[j] and abs(dev[j]) <= thr
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _edge_line_fit(
+    values: np.ndarray,
+    inlier: np.ndarray,
+    k: int,
+    fit: np.ndarray,
+    slope: np.ndarray,
+    support: np.ndarray,
+) -> None:
+    """One edge's rows along the columns, fitted robustly: per column a quadratic in the
+    column, least squares over the inliers within k with tricube weights (the edge is
+    smooth over a rod's width: a rod bends over centimetres). support: 2 where inliers
+    lie on both sides (or the column is one), 1 on one side only, 0 none."""
+    n = values.size
     for j in range(n):
         fit[j] = np.nan
         slope[j] = np.nan
@@ -973,6 +1021,7 @@ def _centre_kernel(
     n = top.size
     ok = status == 0
     use_t = np.zeros(n, dtype=np.bool_)
+    stretch0 = np.ones(n)
     use_b = np.zeros(n, dtype=np.bool_)
     hw_model = np.full(n, np.nan)
     wall_t = np.zeros(n, dtype=np.bool_)
@@ -980,13 +1029,17 @@ def _centre_kernel(
     for j in range(n):
         if not ok[j]:
             continue
-        # Slope of the rod in the image from the neighbours' midpoints.
+        # Slope of the rod in the image from the neighbours' edges (the gentler of the
+        # two: chalk may spoil one); the fitted slope replaces it below.
         a = j - 1 if j > 0 and ok[j - 1] else j
         b = j + 1 if j < n - 1 and ok[j + 1] else j
         sl = 0.0
         if b > a:
-            sl = 0.5 * (top[b] + bottom[b] - top[a] - bottom[a]) / (b - a)
+            s_top = (top[b] - top[a]) / (b - a)
+            s_bot = (bottom[b] - bottom[a]) / (b - a)
+            sl = s_top if abs(s_top) < abs(s_bot) else s_bot
         stretch = math.sqrt(1.0 + sl * sl)
+        stretch0[j] = stretch
         weak_top = not (step_top[j] >= 0.7 * step_bottom[j])
         weak_bottom = not (step_bottom[j] >= 0.7 * step_top[j])
         c = 0.5 * (top[j] + bottom[j])
@@ -1011,24 +1064,49 @@ def _centre_kernel(
         wall_b[j] = near_bottom
         use_t[j] = not near_top and (doubt[j] & 1) == 0
         use_b[j] = not near_bottom and (doubt[j] & 2) == 0
+    t_in = np.empty(n, dtype=np.bool_)
+    t_dev = np.empty(n)
+    b_in = np.empty(n, dtype=np.bool_)
+    b_dev = np.empty(n)
+    _edge_inliers(top, use_t, k, t_in, t_dev)
+    _edge_inliers(bottom, use_b, k, b_in, b_dev)
+    # Each edge's step against its typical step in this frame: chalk on the rod at an
+    # edge lightens the rod there, and moves that edge inwards.
+    st_t = np.median(step_top[ok]) if ok.any() else 1.0
+    st_b = np.median(step_bottom[ok]) if ok.any() else 1.0
+    rt = step_top / max(st_t, 1e-6)
+    rb = step_bottom / max(st_b, 1e-6)
+    for j in range(n):
+        if t_in[j] and b_in[j]:
+            if rt[j] < WEAK_STEP and rb[j] > 1.2 * rt[j]:
+                t_in[j] = False
+            elif rb[j] < WEAK_STEP and rt[j] > 1.2 * rb[j]:
+                b_in[j] = False
+    # Both edges inliers but the silhouette's width off its neighbours': the edge with
+    # the weaker step is the corrupted one.
+    w_raw = bottom - top
+    both = t_in & b_in
+    w_med = _detrended_median(w_raw, both, 2 * k)
+    for j in range(n):
+        if both[j] and w_med[j] == w_med[j] and abs(w_raw[j] - w_med[j]) > WIDTH_TOL_PX:
+            if rt[j] < rb[j]:
+                t_in[j] = False
+            else:
+                b_in[j] = False
     t_fit = np.empty(n)
     t_slope = np.empty(n)
-    t_in = np.empty(n, dtype=np.bool_)
     t_sup = np.empty(n, dtype=np.int64)
     b_fit = np.empty(n)
     b_slope = np.empty(n)
-    b_in = np.empty(n, dtype=np.bool_)
     b_sup = np.empty(n, dtype=np.int64)
-    _edge_line_fit(top, use_t, k, t_fit, t_slope, t_in, t_sup)
-    _edge_line_fit(bottom, use_b, k, b_fit, b_slope, b_in, b_sup)
+    _edge_line_fit(top, t_in, k, t_fit, t_slope, t_sup)
+    _edge_line_fit(bottom, b_in, k, b_fit, b_slope, b_sup)
     # The rod's width where both edges are inliers, smoothed the same way.
     both = t_in & b_in
-    w_raw = bottom - top
     w_fit = np.empty(n)
     w_slope = np.empty(n)
-    w_in = np.empty(n, dtype=np.bool_)
     w_sup = np.empty(n, dtype=np.int64)
-    _edge_line_fit(w_raw, both, 2 * k, w_fit, w_slope, w_in, w_sup)
+    _edge_line_fit(w_raw, both, 2 * k, w_fit, w_slope, w_sup)
     for j in range(n):
         centre[j] = np.nan
         width[j] = np.nan
@@ -1037,7 +1115,10 @@ def _centre_kernel(
         have_t = t_sup[j] == 2
         have_b = b_sup[j] == 2
         if wall_t[j] or wall_b[j]:
-            w = 2.0 * hw_model[j]
+            # The model's width, stretched by the inner edge's fitted slope.
+            sl = t_slope[j] if wall_b[j] else b_slope[j]
+            sl = sl if sl == sl else 0.0
+            w = 2.0 * hw_model[j] / stretch0[j] * math.sqrt(1.0 + sl * sl)
         elif w_sup[j] >= 1:
             w = w_fit[j]
         else:
@@ -1201,7 +1282,9 @@ class Tracker:
         self.camera = calibration.camera
         fitted = calibration.wall_fit.get("blur_px") if calibration.wall_fit else None
         blur = float(fitted) if fitted is not None else 1.0
-        self.background = prepare_background(background, self.camera, blur_px=blur)
+        self.background = prepare_background(
+            background, self.camera, blur_px=blur, per_pixel=calibration.walls == "optics"
+        )
         self.rod_diameter_m = rod_diameter_m
         self.min_contrast = min_contrast
 
