@@ -8,16 +8,23 @@ Pipeline (one frame = one grey image of the pipe, columns along x):
    the shared `sim.camera.CameraModel`: pixel size from the known inner diameter
    (the apparent inner walls sit at h = +-R_i with and without refraction), axis
    row and tilt from the wall lines, x offset from the edge.
-2. `prepare_background` fits, per column, a smooth back-light L across the
-   interior (a quadratic in the row, away from the walls) and extends it a few
-   pixels into the glass so that a rod touching the wall is measured as well.
-3. `track_frame`: absorption A = (background - image) / L in the interior band.
-   Per column (numba kernel): the peak of A ([1, 2, 1] smoothed); if it is strong
-   enough, the rows where A falls to half the peak on either side, with linear
-   subpixel interpolation; the centre is their midpoint, the width their distance.
-   Not seen, a width outside the plausible range, a second object in the same
-   column or a column in front of the injector give NaN (and a status code),
-   never a guess.
+2. `prepare_background` crops the band around the pipe and prepares the
+   normalisation of the absorption: the empty pipe pixel by pixel where the
+   glass's optics explain the background (`analysis.wallfit`), else a smooth
+   back-light (per column a quadratic across the interior).
+3. `track_frame`: absorption A = (background - image) x that normalisation.
+   Per column (numba kernel): the strongest pair of a rising and a falling edge
+   of A a plausible width apart, each at the half level of its own two plateaus.
+   Then along the columns (`_centre_kernel`): an edge at a wall whose step is weak
+   (the back-light through the far wall as dark as a front-lit rod), next to
+   saturated pixels, off its neighbours' line, with a step well under the frame's
+   typical one, or making the width jump (chalk, dust) is left out; each edge is
+   then a robust local quadratic over the inliers of its 2 x 6 neighbouring
+   columns (so a spoilt column takes its edge from its neighbours); the centre is
+   the two fitted edges' middle, or one fitted edge plus half the width (the clean
+   neighbours', or at a wall the silhouette model's). Not seen, a width outside
+   the plausible range, a second object in the same column, a column in front of
+   the injector or one without a usable edge give NaN (and a status code).
 
 The rendered frames of `sim.camera.render_frame` and filmed frames go through
 the same functions.
@@ -55,19 +62,13 @@ SPILL_PX = 4
 FIT_MARGIN_PX = 3
 """Rows next to the walls left out of the interior's brightness check."""
 NEIGHBOURS = 6
-"""Columns either side whose running median an edge is checked against."""
-EDGE_JUMP_PX = 0.35
-"""An edge this far off its neighbours' median (and the other edge not) is replaced."""
-EDGE_MODE = 0
-SHORT_PX = 99.0
+"""Columns either side of a column whose edges an edge is checked against and fitted with."""
 MAX_EDGE_DEV_PX = 0.6
 """An edge further than this from its neighbours' line is always an outlier."""
 WIDTH_TOL_PX = 0.3
 """A silhouette this much wider or narrower than its neighbours' has one bad edge."""
 WEAK_STEP = 0.8
 """An edge whose step is under this fraction of the frame's typical step is doubtful."""
-"""A silhouette this much wider or narrower than its neighbours' has one bad edge."""
-"""At a wall, a silhouette this much narrower than the model's has lost its outer edge."""
 SATURATED_DN = 250.0
 """Background pixels this bright (a specular stripe) carry no measurement."""
 
@@ -434,6 +435,8 @@ class Background:
     wall_top_px: np.ndarray
     """Rows of the apparent inner walls per column (crop rows), float64 (W,)."""
     wall_bottom_px: np.ndarray
+    edge_sigma_px: float = 1.0
+    """Gaussian sigma of a blurred edge in the smoothed absorption (blur, smoothing, pixel)."""
 
     @functools.cached_property
     def mean_cols(self) -> np.ndarray:
@@ -499,6 +502,7 @@ def prepare_background(
         in_field=in_field,
         axis_row_px=axis,
         reach_px=reach,
+        edge_sigma_px=math.sqrt(max(blur_px, 0.3) ** 2 + 0.5 + 1 / 12),
         wall_top_px=top - row0,
         wall_bottom_px=bottom - row0,
     )
@@ -601,63 +605,6 @@ def _crossing(s: np.ndarray, near: int, lo: int, hi: int, level: float, rising: 
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _edge_integral(
-    a: np.ndarray, guess: float, d: int, r: int, lo: int, hi: int, limit: float
-) -> float:
-    """Subpixel row of a blurred edge of the absorption `a` by conservation of its
-    integral: the sum of a over 2 r + 1 rows around `guess` equals that of an unblurred
-    step from the outside level (the mean of the two rows beyond the window) to the
-    inside line (fitted to the rows past the blur, up to `limit`), whatever the blur's
-    shape as long as it is symmetric and shorter than r. d = +1: the inside lies at
-    larger rows (the top edge), -1: at smaller rows. -1.0 where the window leaves
-    [lo, hi]."""
-    e = int(math.floor(guess + 0.5))
-    if e - r - 1 < lo or e + r + 1 > hi:
-        return -1.0
-    total = 0.0
-    for u in range(-r, r + 1):
-        total += a[e + d * u]
-    c = 0.5 * (a[e - d * (r + 1)] + a[e - d * r])
-    # Inside line alpha + beta u over u = r - 1 .. r + 2 (not beyond the limit).
-    n = 0
-    su = 0.0
-    sv = 0.0
-    suu = 0.0
-    suv = 0.0
-    for u in range(r - 1, r + 3):
-        row = e + d * u
-        if row < lo or row > hi or d * (row - limit) > 0:
-            break
-        v = a[row]
-        n += 1
-        su += u
-        sv += v
-        suu += u * u
-        suv += u * v
-    if n == 0:
-        return -1.0
-    if n >= 2:
-        beta = (n * suv - su * sv) / (n * suu - su * su)
-        alpha = (sv - beta * su) / n
-    else:
-        beta = 0.0
-        alpha = sv
-    # c (tau - v1) + alpha (v2 - tau) + beta (v2^2 - tau^2) / 2 = total, v1,2 = -+(r + 1/2).
-    v1 = -r - 0.5
-    v2 = r + 0.5
-    tau = 0.0
-    for _ in range(4):
-        f = c * (tau - v1) + alpha * (v2 - tau) + 0.5 * beta * (v2 * v2 - tau * tau) - total
-        df = c - alpha - beta * tau
-        if df >= 0.0:
-            return -1.0  # no step from outside to inside
-        tau -= f / df
-        if tau < v1 or tau > v2:
-            return -1.0
-    return e + d * tau
-
-
-@numba.njit(cache=True, error_model="numpy")
 def _track_columns(
     image: np.ndarray,
     mean: np.ndarray,
@@ -666,6 +613,7 @@ def _track_columns(
     band_hi: np.ndarray,
     in_field: np.ndarray,
     reach: int,
+    sigma: float,
     min_contrast: float,
     min_width: float,
     max_width: float,
@@ -787,23 +735,30 @@ def _track_columns(
         in_b = s[max(bb - 2, mid)]
         for i in range(max(bb - reach, mid), bb - 1):
             in_b = max(in_b, s[i])
+        # Shading makes the inside a ramp (the normal's component along the light is
+        # linear across a cylinder's silhouette): the level at the edge is the ramp
+        # extrapolated to it, and a blurred step onto a ramp of slope b crosses the
+        # half level 0.4 b sigma (b sigma phi(0)) further in.
+        lev_t = 0.5 * (out_t + in_t)
+        u1, u2 = min(bt + reach, mid), min(bt + reach + 2, mid)
+        if u2 > u1:
+            b_t = (s[u2] - s[u1]) / (u2 - u1)
+            lin = s[u1] - b_t * (u1 - bt)
+            if lin > 0.5 * in_t:
+                lev_t = 0.5 * (out_t + lin) + 0.3989 * b_t * sigma
+        lev_b = 0.5 * (out_b + in_b)
+        u1, u2 = max(bb - reach, mid), max(bb - reach - 2, mid)
+        if u1 > u2:
+            b_b = (s[u2] - s[u1]) / (u1 - u2)
+            lin = s[u1] - b_b * (bb - u1)
+            if lin > 0.5 * in_b:
+                lev_b = 0.5 * (out_b + lin) + 0.3989 * b_b * sigma
         # (Both searches stay inside the band: beyond it s holds other columns' values.)
-        top = _crossing(
-            s, bt, max(bt - reach, lo), min(bt + reach, mid), 0.5 * (out_t + in_t), True
-        )
-        bottom = _crossing(
-            s, bb, max(bb - reach, mid), min(bb + reach, hi), 0.5 * (out_b + in_b), False
-        )
+        top = _crossing(s, bt, max(bt - reach, lo), min(bt + reach, mid), lev_t, True)
+        bottom = _crossing(s, bb, max(bb - reach, mid), min(bb + reach, hi), lev_b, False)
         if top < 0.0 or bottom < 0.0:
             status[j] = 5
             continue
-        half_w = 0.5 * (bottom + top)
-        t2 = _edge_integral(a, top, 1, reach, lo, hi, half_w)
-        b2 = _edge_integral(a, bottom, -1, reach, lo, hi, half_w)
-        if EDGE_MODE == 1 and t2 >= 0.0 and abs(t2 - top) < 1.5:
-            top = t2
-        if EDGE_MODE == 1 and b2 >= 0.0 and abs(b2 - bottom) < 1.5:
-            bottom = b2
         # An edge next to unusable pixels is doubtful (bit 1: top, bit 2: bottom).
         for i in range(max(int(top) - reach, lo), min(int(top) + reach + 1, hi + 1)):
             if not good[i]:
@@ -1050,11 +1005,9 @@ def _centre_kernel(
             f = min(max(f, 0.0), w_tab.size - 1.001)
             i0 = int(f)
             hw = (w_tab[i0] + (f - i0) * (w_tab[i0 + 1] - w_tab[i0])) * stretch
-            # At a wall the outer edge is used only if it is as strong as the inner one
-            # and not cut short (the wall's darkening behind a lit rod moves it inwards).
-            short = 2 * hw - (bottom[j] - top[j]) > SHORT_PX
-            near_bottom = (top[j] + 2 * hw > wall_bottom[j] - margin) and (weak_bottom or short)
-            near_top = (bottom[j] - 2 * hw < wall_top[j] + margin) and (weak_top or short)
+            # At a wall the outer edge is used only if it is as strong as the inner one.
+            near_bottom = (top[j] + 2 * hw > wall_bottom[j] - margin) and weak_bottom
+            near_top = (bottom[j] - 2 * hw < wall_top[j] + margin) and weak_top
             if near_bottom and not near_top:
                 c = top[j] + hw
             elif near_top and not near_bottom:
@@ -1114,8 +1067,12 @@ def _centre_kernel(
             continue
         have_t = t_sup[j] == 2
         have_b = b_sup[j] == 2
-        if wall_t[j] or wall_b[j]:
-            # The model's width, stretched by the inner edge's fitted slope.
+        if (wall_t[j] or wall_b[j]) and w_sup[j] >= 1:
+            # At a wall: the width of the nearest clean columns (the model below is that
+            # of a straight rod along the wall, not of one crossing in depth), else...
+            w = w_fit[j]
+        elif wall_t[j] or wall_b[j]:
+            # ...the model's width, stretched by the inner edge's fitted slope.
             sl = t_slope[j] if wall_b[j] else b_slope[j]
             sl = sl if sl == sl else 0.0
             w = 2.0 * hw_model[j] / stretch0[j] * math.sqrt(1.0 + sl * sl)
@@ -1152,11 +1109,15 @@ def _centres(
       touching the top) whose step is under 70 % of the other edge's is not used:
       there the back-light through the far wall can be as dark as a front-lit rod.
       The centre is the inner edge plus the silhouette's half-width
-      (`half_width_table`, times sqrt(1 + slope^2) for a rod sloping in the image).
-    * An edge next to unusable pixels (a saturated stripe), or one that leaves the
-      line of its neighbours (chalk or dust on it) while the other edge stays on
-      theirs, is replaced in the same way; with both edges in doubt the column is
-      "truncated".
+      (`half_width_table`, times sqrt(1 + slope^2) with the inner edge's fitted slope).
+    * An edge next to unusable pixels (a saturated stripe), one off the detrended
+      median of its neighbours (`_edge_inliers`), one whose step is under
+      `WEAK_STEP` of the frame's typical step while the other's is not, or the
+      weaker one of a pair whose width leaves the neighbours' by `WIDTH_TOL_PX`
+      (chalk or dust on it) is left out.
+    * Each edge is the local quadratic fit over its inliers (`_edge_line_fit`);
+      the centre is the middle of the two, or one plus half the neighbours' width;
+      a column without a usable edge on either side is "truncated".
     """
     ok = status == OK
     if rod_diameter_m is None:
@@ -1197,16 +1158,14 @@ def track_frame(
 ) -> TrackedProfile:
     """The rod's centre row and width per column of one grey frame.
 
-    Per column (numba kernel): the absorption A = 1 - image / background (the
-    empty pipe, so that the glass's own darkening, dust on the glass and uneven
-    light divide out; saturated pixels are bridged and flagged); smoothed by
-    [1, 2, 1]; the rod is the strongest pair of a rising and a falling edge of A
-    a plausible width apart; each edge lies where A crosses the half level of the
-    plateaus `reach_px` outside and inside it (shading, translucency and chalk
-    change the plateaus, not the edges). The centre is the middle of the two
-    edges; where one edge lies next to unusable pixels (a saturated specular
-    stripe) it is the other edge plus half the rod's width, the median width of
-    this frame's clean columns (or the nominal width).
+    Per column (numba kernel): the absorption A = (background - image) over the
+    empty pipe (pixel by pixel where its optics were fitted: the glass's own
+    darkening, dust on the glass and uneven light divide out; else over a smooth
+    back-light; saturated pixels are bridged and flagged); smoothed by [1, 2, 1];
+    the rod is the strongest pair of a rising and a falling edge of A a plausible
+    width apart; each edge lies where A crosses the half level of the plateaus
+    `reach_px` outside and inside it. Along the columns, spoilt edges are left out
+    and each edge is fitted robustly over its neighbours (`_centres`).
 
     `background` is a prepared `Background` (fast) or the empty-pipe image (H, W).
     With `rod_diameter_m`, widths outside `width_range` times the rod's width in
@@ -1242,6 +1201,7 @@ def track_frame(
         bg.band_hi,
         bg.in_field,
         bg.reach_px,
+        bg.edge_sigma_px,
         min_contrast,
         min_w,
         max_w,
