@@ -483,7 +483,8 @@ def prepare_background(
     if np.any(np.median(np.where(interior, crop, np.nan)[:, in_field], axis=0) <= 2.0):
         raise AnalysisError("background too dark inside the pipe: is the back-light on?")
     stripe = _stripe(crop)
-    usable = (crop >= 2.0) & (crop < SATURATED_DN) & (stripe < crop - stripe)
+    crop, stripe, restored = _desaturate(crop, stripe)
+    usable = (crop >= 2.0) & ((crop < SATURATED_DN) | restored) & (stripe < crop - stripe)
     level = crop - stripe
     if not per_pixel:
         level = _smooth_backlight(level, top - row0, bottom - row0)
@@ -528,6 +529,48 @@ def _smooth_backlight(crop: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> 
         scale = 1.4826 * np.median(np.abs(res[inside])) + 1e-6
         weight = (inside & (np.abs(res) < 4 * scale)).astype(float)
     return light.astype(np.float32)
+
+
+def _desaturate(crop: np.ndarray, stripe: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The background under a saturated specular stripe, restored per column from the
+    stripe's unsaturated flanks: the stripe is a blurred Gaussian across the rows (a
+    parabola in log), on a back-light that is linear over its few rows. Where the frame
+    under the stripe is not saturated (the dark rod in front of it), the rod's
+    absorption is then measured there too. Returns (background, stripe, restored)."""
+    bg = crop.astype(np.float64)
+    st = stripe.astype(np.float64)
+    restored = np.zeros(crop.shape, dtype=bool)
+    sat = crop >= SATURATED_DN
+    n = crop.shape[0]
+    for j in np.flatnonzero(sat.any(axis=0)):
+        rows = np.flatnonzero(sat[:, j])
+        a, b = int(rows.min()), int(rows.max())
+        if b - a > 8:
+            continue  # not a narrow stripe
+        a, b = a - 4, b + 4  # the flanks: the stripe's sigma is about a pixel
+        if a < 3 or b > n - 4:
+            continue
+        prof = bg[:, j]
+        y0, y1 = prof[a - 3 : a].mean(), prof[b + 1 : b + 4].mean()
+        v = np.arange(a, b + 1, dtype=float)
+        base = y0 + (y1 - y0) * (v - (a - 2)) / ((b + 2) - (a - 2))
+        bump = prof[a : b + 1] - base
+        fit_rows = (~sat[a : b + 1, j]) & (bump > 0.05 * bump.max())
+        if fit_rows.sum() < 3 or not (
+            fit_rows[: (b - a) // 2 + 1].any() and fit_rows[(b - a) // 2 :].any()
+        ):
+            continue
+        c2, c1, c0 = np.polyfit(v[fit_rows], np.log(bump[fit_rows]), 2)
+        if c2 >= 0:
+            continue
+        model = np.exp(c0 + c1 * v + c2 * v * v)
+        if model.max() > 6 * SATURATED_DN:
+            continue
+        inside = sat[a : b + 1, j]
+        bg[a : b + 1, j] = np.where(inside, base + model, prof[a : b + 1])
+        st[a : b + 1, j] = model
+        restored[a : b + 1, j] = inside
+    return bg.astype(np.float32), st.astype(np.float32), restored
 
 
 def _stripe(crop: np.ndarray) -> np.ndarray:
@@ -649,6 +692,11 @@ def _track_columns(
             v = image[j, i]
             w = inverse[j, i]
             good[i] = w > 0.0 and v < 254.0
+            # Saturated both in the frame and in the (restored) background: the stripe
+            # in front of the bright back-light, no rod (the rod would darken it).
+            if w > 0.0 and v >= 254.0 and mean[j, i] >= 254.0:
+                good[i] = True
+                v = mean[j, i]
             if good[i]:
                 a[i] = (mean[j, i] - v) * w
                 if last >= 0 and last < i - 1:
