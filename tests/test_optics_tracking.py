@@ -27,21 +27,12 @@ X = np.linspace(-0.02, CAM.field_start_m + CAM.field_length_m + 0.02, 420)
 PERIOD_NS = 1e9 * 1001 / 60000
 
 KNOWN_GAPS = {
-    ("dust", 2): "far-wall dust behind a translucent rod: single columns up to 1.3 px off",
-    ("chalk", 0): "chalk blotches at an edge on both sides of a column: 0.17 px rms",
-    ("chalk", 1): "chalk blotches at an edge on both sides of a column: 0.24 px rms",
-    ("chalk", 2): "chalk blotches at an edge on both sides of a column: 0.30 px rms",
-    ("low_contrast", 2): "front light 0.7 of the back-light: 0.3 px rms at the walls",
+    ("chalk", 1): "chalk blotches over both edges of a column and its neighbours: 0.15 px rms",
+    ("chalk", 2): "chalk blotches over both edges of a column and its neighbours: 0.26 px rms",
+    ("low_contrast", 2): "front light 0.7 of the back-light: the outer edge at the wall is "
+    "lost, the model's width of a rod crossing in depth is not its own: 0.31 px rms",
 }
 """Effect strengths the tracker does not yet meet (strict: a fix makes them XPASS)."""
-
-ORDER_DEPENDENT = {
-    ("dust", 0): "0.159 px rms when run alone or in one CI run, within 0.15 after the other "
-    "effects: the result depends on what ran before (not yet understood)",
-    ("dust", 1): "0.197 px rms when run alone or in one CI run, within 0.15 after the other "
-    "effects: the result depends on what ran before (not yet understood)",
-}
-"""Cases whose result depends on the tests run before them (non-strict: reported either way)."""
 
 CASES = [
     pytest.param(
@@ -51,8 +42,6 @@ CASES = [
         marks=(
             [pytest.mark.xfail(strict=True, reason=KNOWN_GAPS[(name, k)])]
             if (name, k) in KNOWN_GAPS
-            else [pytest.mark.xfail(strict=False, reason=ORDER_DEPENDENT[(name, k)])]
-            if (name, k) in ORDER_DEPENDENT
             else []
         )
         + ([pytest.mark.slow] if k == 1 else []),  # the middle strengths: -m slow
@@ -113,6 +102,39 @@ def test_true_silhouette_is_the_rendered_rod():
     assert np.abs((bottom - top)[cols] - 2 * np.interp(cols, u, half)).max() < 0.1
 
 
+def test_rendered_edges_are_where_the_silhouette_is():
+    # A flat rod's edge pixel is covered by the silhouette's fraction of it, also when
+    # the edge lies within 1/8 px of the pixel's border (no ray of the base sampling
+    # falls on the rod there: the pixel and its neighbours are sampled more finely).
+    scene = optics.make_scene(CAM, dataclasses.replace(optics.BASE, blur_px=0, noise_dn=0))
+    empty = optics.radiance(scene, None, ROD_D)
+    col = 160
+    for theta in (0.0, 0.3, 2.0):
+        line = rod(np.full_like(X, theta))
+        top, _ = optics.true_silhouette(scene, line, ROD_D)
+        img = optics.radiance(scene, line, ROD_D)
+        i = int(np.floor(top[col] + 0.5))  # the pixel holding the edge
+        inside = img[i + 2, col]
+        covered = (empty[i, col] - img[i, col]) / (empty[i, col] - inside)
+        assert i + 0.5 - covered == pytest.approx(top[col], abs=0.04)
+
+
+def test_tracking_a_frame_does_not_depend_on_the_frames_before():
+    # The column kernel once read rows beyond a column's band (other columns' values,
+    # or whatever memory held): results then depended on what ran before.
+    scene, tracker = scene_and_tracker("fresnel", 0)
+    rng = np.random.default_rng(3)
+    frames = [
+        shot(optics.render(scene, rod(np.full_like(X, t)), ROD_D, rng)) for t in (0.0, 2.0, math.pi)
+    ]
+    first = tracker.track(frames[0])
+    for frame in frames[1:]:
+        tracker.track(frame)
+    again = tracker.track(frames[0])
+    np.testing.assert_array_equal(first.centre_row_px, again.centre_row_px)
+    np.testing.assert_array_equal(first.status, again.status)
+
+
 @pytest.mark.parametrize(("name", "k"), CASES)
 def test_tracker_and_calibration_hold_under_each_effect(name, k):
     scene, tracker = scene_and_tracker(name, k)
@@ -171,24 +193,7 @@ def true_first_frame(scene: optics.Scene, amplitudes: np.ndarray) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
-STRONGEST = [
-    pytest.param(
-        n,
-        len(v) - 1,
-        id=n,
-        marks=[
-            pytest.mark.xfail(
-                strict=True,
-                reason="a saturated stripe next to the inner edge at the top of a bump: the "
-                "rod stays 0.7 px short of the mirror image",
-            )
-        ]
-        if n == "specular"
-        else [],
-    )
-    for n, v in optics.EFFECTS.items()
-    if n != "all"
-]
+STRONGEST = [pytest.param(n, len(v) - 1, id=n) for n, v in optics.EFFECTS.items() if n != "all"]
 
 
 @pytest.mark.parametrize(("name", "k"), STRONGEST)
