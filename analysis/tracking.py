@@ -889,7 +889,7 @@ def _detrended_median(values: np.ndarray, usable: np.ndarray, k: int) -> np.ndar
     for i in range(n - 1):
         if usable[i] and usable[i + 1]:
             diff[i] = values[i + 1] - values[i]
-    slope = _running_median(diff, k)
+    slope = _running_median(diff, max(k // 2, 1))
     out = np.full(n, np.nan)
     buf = np.empty(2 * k + 1)
     for j in range(n):
@@ -949,6 +949,10 @@ def _edge_line_fit(
     smooth over a rod's width: a rod bends over centimetres). support: 2 where inliers
     lie on both sides (or the column is one), 1 on one side only, 0 none."""
     n = values.size
+    tricube = np.empty(2 * k + 1)
+    for d in range(-k, k + 1):
+        q = abs(d) / (k + 1)
+        tricube[d + k] = (1.0 - q * q * q) ** 3
     for j in range(n):
         fit[j] = np.nan
         slope[j] = np.nan
@@ -961,8 +965,7 @@ def _edge_line_fit(
             if not inlier[i]:
                 continue
             d = float(i - j)
-            q = abs(d) / (k + 1)
-            w = (1.0 - q * q * q) ** 3
+            w = tricube[i - j + k]
             s0 += w
             s1 += w * d
             s2 += w * d * d
@@ -1087,7 +1090,7 @@ def _centre_kernel(
     # the weaker step is the corrupted one.
     w_raw = bottom - top
     both = t_in & b_in
-    w_med = _detrended_median(w_raw, both, 2 * k)
+    w_med = _detrended_median(w_raw, both, k)
     for j in range(n):
         if both[j] and w_med[j] == w_med[j] and abs(w_raw[j] - w_med[j]) > WIDTH_TOL_PX:
             if rt[j] < rb[j]:
@@ -1107,7 +1110,7 @@ def _centre_kernel(
     w_fit = np.empty(n)
     w_slope = np.empty(n)
     w_sup = np.empty(n, dtype=np.int64)
-    _edge_line_fit(w_raw, both, 2 * k, w_fit, w_slope, w_sup)
+    _edge_line_fit(w_raw, both, k, w_fit, w_slope, w_sup)
     for j in range(n):
         centre[j] = np.nan
         width[j] = np.nan
