@@ -950,9 +950,9 @@ def _edge_line_fit(
     lie on both sides (or the column is one), 1 on one side only, 0 none."""
     n = values.size
     tricube = np.empty(2 * k + 1)
-    for d in range(-k, k + 1):
-        q = abs(d) / (k + 1)
-        tricube[d + k] = (1.0 - q * q * q) ** 3
+    for m in range(-k, k + 1):
+        q = abs(m) / (k + 1)
+        tricube[m + k] = (1.0 - q * q * q) ** 3
     for j in range(n):
         fit[j] = np.nan
         slope[j] = np.nan
