@@ -8,16 +8,23 @@ Pipeline (one frame = one grey image of the pipe, columns along x):
    the shared `sim.camera.CameraModel`: pixel size from the known inner diameter
    (the apparent inner walls sit at h = +-R_i with and without refraction), axis
    row and tilt from the wall lines, x offset from the edge.
-2. `prepare_background` fits, per column, a smooth back-light L across the
-   interior (a quadratic in the row, away from the walls) and extends it a few
-   pixels into the glass so that a rod touching the wall is measured as well.
-3. `track_frame`: absorption A = (background - image) / L in the interior band.
-   Per column (numba kernel): the peak of A ([1, 2, 1] smoothed); if it is strong
-   enough, the rows where A falls to half the peak on either side, with linear
-   subpixel interpolation; the centre is their midpoint, the width their distance.
-   Not seen, a width outside the plausible range, a second object in the same
-   column or a column in front of the injector give NaN (and a status code),
-   never a guess.
+2. `prepare_background` crops the band around the pipe and prepares the
+   normalisation of the absorption: the empty pipe pixel by pixel where the
+   glass's optics explain the background (`analysis.wallfit`), else a smooth
+   back-light (per column a quadratic across the interior).
+3. `track_frame`: absorption A = (background - image) x that normalisation.
+   Per column (numba kernel): the strongest pair of a rising and a falling edge
+   of A a plausible width apart, each at the half level of its own two plateaus.
+   Then along the columns (`_centre_kernel`): an edge at a wall whose step is weak
+   (the back-light through the far wall as dark as a front-lit rod), next to
+   saturated pixels, off its neighbours' line, with a step well under the frame's
+   typical one, or making the width jump (chalk, dust) is left out; each edge is
+   then a robust local quadratic over the inliers of its 2 x 6 neighbouring
+   columns (so a spoilt column takes its edge from its neighbours); the centre is
+   the two fitted edges' middle, or one fitted edge plus half the width (the clean
+   neighbours', or at a wall the silhouette model's). Not seen, a width outside
+   the plausible range, a second object in the same column, a column in front of
+   the injector or one without a usable edge give NaN (and a status code).
 
 The rendered frames of `sim.camera.render_frame` and filmed frames go through
 the same functions.
@@ -55,9 +62,13 @@ SPILL_PX = 4
 FIT_MARGIN_PX = 3
 """Rows next to the walls left out of the interior's brightness check."""
 NEIGHBOURS = 6
-"""Columns either side whose running median an edge is checked against."""
-EDGE_JUMP_PX = 0.35
-"""An edge this far off its neighbours' median (and the other edge not) is replaced."""
+"""Columns either side of a column whose edges an edge is checked against and fitted with."""
+MAX_EDGE_DEV_PX = 0.6
+"""An edge further than this from its neighbours' line is always an outlier."""
+WIDTH_TOL_PX = 0.3
+"""A silhouette this much wider or narrower than its neighbours' has one bad edge."""
+WEAK_STEP = 0.8
+"""An edge whose step is under this fraction of the frame's typical step is doubtful."""
 SATURATED_DN = 250.0
 """Background pixels this bright (a specular stripe) carry no measurement."""
 
@@ -424,6 +435,8 @@ class Background:
     wall_top_px: np.ndarray
     """Rows of the apparent inner walls per column (crop rows), float64 (W,)."""
     wall_bottom_px: np.ndarray
+    edge_sigma_px: float = 1.0
+    """Gaussian sigma of a blurred edge in the smoothed absorption (blur, smoothing, pixel)."""
 
     @functools.cached_property
     def mean_cols(self) -> np.ndarray:
@@ -436,12 +449,19 @@ class Background:
 
 
 def prepare_background(
-    background: np.ndarray, camera: CameraModel, *, blur_px: float = 1.0
+    background: np.ndarray, camera: CameraModel, *, blur_px: float = 1.0, per_pixel: bool = False
 ) -> Background:
     """Crop, inverse background and search bands for `track_frame`.
 
     `blur_px` (the Gaussian blur found by the wall fit, if any) sets how far from
-    an edge its plateau levels are read.
+    an edge its plateau levels are read. The absorption is the light the rod takes
+    away relative to the back-light: with `per_pixel` (a background the glass's
+    optics explain, `Calibration.walls == "optics"`) relative to the empty pipe pixel
+    by pixel, which divides out the Fresnel losses of the near wall that the rod's
+    own light suffers as well, and dust on the glass; otherwise relative to a smooth
+    back-light (per column a quadratic fitted to the interior), because dividing by
+    a background with sharp steps (piecewise-constant glass bands) distorts a blurred
+    edge next to them.
     """
     bg = np.asarray(background, dtype=np.float32)
     if bg.shape != (camera.height_px, camera.width_px):
@@ -463,8 +483,12 @@ def prepare_background(
     if np.any(np.median(np.where(interior, crop, np.nan)[:, in_field], axis=0) <= 2.0):
         raise AnalysisError("background too dark inside the pipe: is the back-light on?")
     stripe = _stripe(crop)
-    usable = (crop >= 2.0) & (crop < SATURATED_DN) & (stripe < crop - stripe)
-    inverse = np.where(usable, 1.0 / np.maximum(crop - stripe, 1.0), 0.0).astype(np.float32)
+    crop, stripe, restored = _desaturate(crop, stripe)
+    usable = (crop >= 2.0) & ((crop < SATURATED_DN) | restored) & (stripe < crop - stripe)
+    level = crop - stripe
+    if not per_pixel:
+        level = _smooth_backlight(level, top - row0, bottom - row0)
+    inverse = np.where(usable, 1.0 / np.maximum(level, 1.0), 0.0).astype(np.float32)
     band_lo = np.maximum(np.ceil(top - SPILL_PX) - row0, 0).astype(np.int64)
     band_hi = np.minimum(np.floor(bottom + SPILL_PX) - row0, row1 - row0).astype(np.int64)
     sigma = math.sqrt(max(blur_px, 0.3) ** 2 + 0.5)  # with the tracker's [1, 2, 1] smoothing
@@ -479,9 +503,74 @@ def prepare_background(
         in_field=in_field,
         axis_row_px=axis,
         reach_px=reach,
+        edge_sigma_px=math.sqrt(max(blur_px, 0.3) ** 2 + 0.5 + 1 / 12),
         wall_top_px=top - row0,
         wall_bottom_px=bottom - row0,
     )
+
+
+def _smooth_backlight(crop: np.ndarray, top: np.ndarray, bottom: np.ndarray) -> np.ndarray:
+    """Per column a quadratic in the row fitted to the interior away from the walls (a
+    robust fit: dust and the stripe are left out), over the whole crop."""
+    rows = np.arange(crop.shape[0], dtype=float)[:, None]
+    mid = 0.5 * (top + bottom)
+    half = 0.5 * (bottom - top)
+    t = (rows - mid[None, :]) / half[None, :]
+    weight = ((rows > top + FIT_MARGIN_PX) & (rows < bottom - FIT_MARGIN_PX)).astype(float)
+    design = np.stack([np.ones_like(t), t, t * t])
+    data = crop.astype(float)
+    for _ in range(3):
+        normal = np.einsum("irw,jrw,rw->wij", design, design, weight)
+        rhs = np.einsum("irw,rw,rw->wi", design, weight, data)
+        coef = np.linalg.solve(normal + 1e-9 * np.eye(3), rhs[..., None])[..., 0]
+        light = np.einsum("irw,wi->rw", design, coef)
+        res = data - light
+        inside = weight > 0
+        scale = 1.4826 * np.median(np.abs(res[inside])) + 1e-6
+        weight = (inside & (np.abs(res) < 4 * scale)).astype(float)
+    return light.astype(np.float32)
+
+
+def _desaturate(crop: np.ndarray, stripe: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The background under a saturated specular stripe, restored per column from the
+    stripe's unsaturated flanks: the stripe is a blurred Gaussian across the rows (a
+    parabola in log), on a back-light that is linear over its few rows. Where the frame
+    under the stripe is not saturated (the dark rod in front of it), the rod's
+    absorption is then measured there too. Returns (background, stripe, restored)."""
+    bg = crop.astype(np.float64)
+    st = stripe.astype(np.float64)
+    restored = np.zeros(crop.shape, dtype=bool)
+    sat = crop >= SATURATED_DN
+    n = crop.shape[0]
+    for j in np.flatnonzero(sat.any(axis=0)):
+        rows = np.flatnonzero(sat[:, j])
+        a, b = int(rows.min()), int(rows.max())
+        if b - a > 8:
+            continue  # not a narrow stripe
+        a, b = a - 4, b + 4  # the flanks: the stripe's sigma is about a pixel
+        if a < 3 or b > n - 4:
+            continue
+        prof = bg[:, j]
+        y0, y1 = prof[a - 3 : a].mean(), prof[b + 1 : b + 4].mean()
+        v = np.arange(a, b + 1, dtype=float)
+        base = y0 + (y1 - y0) * (v - (a - 2)) / ((b + 2) - (a - 2))
+        bump = prof[a : b + 1] - base
+        fit_rows = (~sat[a : b + 1, j]) & (bump > 0.05 * bump.max())
+        if fit_rows.sum() < 3 or not (
+            fit_rows[: (b - a) // 2 + 1].any() and fit_rows[(b - a) // 2 :].any()
+        ):
+            continue
+        c2, c1, c0 = np.polyfit(v[fit_rows], np.log(bump[fit_rows]), 2)
+        if c2 >= 0:
+            continue
+        model = np.exp(c0 + c1 * v + c2 * v * v)
+        if model.max() > 6 * SATURATED_DN:
+            continue
+        inside = sat[a : b + 1, j]
+        bg[a : b + 1, j] = np.where(inside, base + model, prof[a : b + 1])
+        st[a : b + 1, j] = model
+        restored[a : b + 1, j] = inside
+    return bg.astype(np.float32), st.astype(np.float32), restored
 
 
 def _stripe(crop: np.ndarray) -> np.ndarray:
@@ -567,6 +656,7 @@ def _track_columns(
     band_hi: np.ndarray,
     in_field: np.ndarray,
     reach: int,
+    sigma: float,
     min_contrast: float,
     min_width: float,
     max_width: float,
@@ -581,10 +671,10 @@ def _track_columns(
     """Per column: the rod's two edges (`track_frame`); image, mean and inverse are
     transposed crops (W, rows)."""
     cols, rows = image.shape
-    a = np.empty(rows)
-    good = np.empty(rows, dtype=np.bool_)
-    s = np.empty(rows)
-    g = np.empty(rows)
+    a = np.zeros(rows)
+    good = np.zeros(rows, dtype=np.bool_)
+    s = np.zeros(rows)
+    g = np.zeros(rows)
     ups = np.empty(32, dtype=np.int64)
     downs = np.empty(32, dtype=np.int64)
     for j in range(cols):
@@ -602,6 +692,11 @@ def _track_columns(
             v = image[j, i]
             w = inverse[j, i]
             good[i] = w > 0.0 and v < 254.0
+            # Saturated both in the frame and in the (restored) background: the stripe
+            # in front of the bright back-light, no rod (the rod would darken it).
+            if w > 0.0 and v >= 254.0 and mean[j, i] >= 254.0:
+                good[i] = True
+                v = mean[j, i]
             if good[i]:
                 a[i] = (mean[j, i] - v) * w
                 if last >= 0 and last < i - 1:
@@ -688,8 +783,27 @@ def _track_columns(
         in_b = s[max(bb - 2, mid)]
         for i in range(max(bb - reach, mid), bb - 1):
             in_b = max(in_b, s[i])
-        top = _crossing(s, bt, bt - reach, min(bt + reach, mid), 0.5 * (out_t + in_t), True)
-        bottom = _crossing(s, bb, max(bb - reach, mid), bb + reach, 0.5 * (out_b + in_b), False)
+        # Shading makes the inside a ramp (the normal's component along the light is
+        # linear across a cylinder's silhouette): the level at the edge is the ramp
+        # extrapolated to it, and a blurred step onto a ramp of slope b crosses the
+        # half level 0.4 b sigma (b sigma phi(0)) further in.
+        lev_t = 0.5 * (out_t + in_t)
+        u1, u2 = min(bt + reach, mid), min(bt + reach + 2, mid)
+        if u2 > u1:
+            b_t = (s[u2] - s[u1]) / (u2 - u1)
+            lin = s[u1] - b_t * (u1 - bt)
+            if lin > 0.5 * in_t:
+                lev_t = 0.5 * (out_t + lin) + 0.3989 * b_t * sigma
+        lev_b = 0.5 * (out_b + in_b)
+        u1, u2 = max(bb - reach, mid), max(bb - reach - 2, mid)
+        if u1 > u2:
+            b_b = (s[u2] - s[u1]) / (u1 - u2)
+            lin = s[u1] - b_b * (bb - u1)
+            if lin > 0.5 * in_b:
+                lev_b = 0.5 * (out_b + lin) + 0.3989 * b_b * sigma
+        # (Both searches stay inside the band: beyond it s holds other columns' values.)
+        top = _crossing(s, bt, max(bt - reach, lo), min(bt + reach, mid), lev_t, True)
+        bottom = _crossing(s, bb, max(bb - reach, mid), min(bb + reach, hi), lev_b, False)
         if top < 0.0 or bottom < 0.0:
             status[j] = 5
             continue
@@ -766,6 +880,132 @@ def _running_median(values: np.ndarray, k: int = 3) -> np.ndarray:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _detrended_median(values: np.ndarray, usable: np.ndarray, k: int) -> np.ndarray:
+    """Per element: the median over its usable neighbours within k of value minus local
+    slope times offset, the slope being the median of the adjacent differences (robust
+    to single outliers, and unbiased for a sloping line also at the ends)."""
+    n = values.size
+    diff = np.full(n, np.nan)
+    for i in range(n - 1):
+        if usable[i] and usable[i + 1]:
+            diff[i] = values[i + 1] - values[i]
+    slope = _running_median(diff, max(k // 2, 1))
+    out = np.full(n, np.nan)
+    buf = np.empty(2 * k + 1)
+    for j in range(n):
+        sl = slope[j] if slope[j] == slope[j] else 0.0
+        m = 0
+        for i in range(max(j - k, 0), min(j + k + 1, n)):
+            if not usable[i]:
+                continue
+            v = values[i] - sl * (i - j)
+            p = m
+            while p > 0 and buf[p - 1] > v:
+                buf[p] = buf[p - 1]
+                p -= 1
+            buf[p] = v
+            m += 1
+        if m > 0:
+            out[j] = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _edge_inliers(
+    values: np.ndarray, usable: np.ndarray, k: int, inlier: np.ndarray, dev: np.ndarray
+) -> None:
+    """A column's edge is an outlier when it leaves the detrended median of its 2 k + 1
+    neighbours by more than 4 robust sigmas (at least 0.2, at most MAX_EDGE_DEV_PX:
+    chalk or dust on it). dev: the signed departure (NaN where not usable)."""
+    n = values.size
+    med = _detrended_median(values, usable, k)
+    absdev = np.empty(n)
+    m = 0
+    for j in range(n):
+        dev[j] = np.nan
+        if usable[j] and med[j] == med[j]:
+            dev[j] = values[j] - med[j]
+            absdev[m] = abs(dev[j])
+            m += 1
+    thr = 0.4
+    if m > 4:
+        scale = 1.4826 * np.median(absdev[:m])
+        thr = min(max(4.0 * scale, 0.2), MAX_EDGE_DEV_PX)
+    for j in range(n):
+        inlier[j] = dev[j] == dev[j] and abs(dev[j]) <= thr
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _edge_line_fit(
+    values: np.ndarray,
+    inlier: np.ndarray,
+    k: int,
+    fit: np.ndarray,
+    slope: np.ndarray,
+    support: np.ndarray,
+) -> None:
+    """One edge's rows along the columns, fitted robustly: per column a quadratic in the
+    column, least squares over the inliers within k with tricube weights (the edge is
+    smooth over a rod's width: a rod bends over centimetres). support: 2 where inliers
+    lie on both sides (or the column is one), 1 on one side only, 0 none."""
+    n = values.size
+    tricube = np.empty(2 * k + 1)
+    for m in range(-k, k + 1):
+        q = abs(m) / (k + 1)
+        tricube[m + k] = (1.0 - q * q * q) ** 3
+    for j in range(n):
+        fit[j] = np.nan
+        slope[j] = np.nan
+        support[j] = 0
+        s0 = s1 = s2 = s3 = s4 = 0.0
+        t0 = t1 = t2 = 0.0
+        left = right = False
+        cnt = 0
+        for i in range(max(j - k, 0), min(j + k + 1, n)):
+            if not inlier[i]:
+                continue
+            d = float(i - j)
+            w = tricube[i - j + k]
+            s0 += w
+            s1 += w * d
+            s2 += w * d * d
+            s3 += w * d * d * d
+            s4 += w * d * d * d * d
+            v = values[i]
+            t0 += w * v
+            t1 += w * v * d
+            t2 += w * v * d * d
+            cnt += 1
+            if i < j:
+                left = True
+            elif i > j:
+                right = True
+        if cnt < 3:
+            continue
+        support[j] = 2 if (inlier[j] or (left and right)) else 1
+        # Quadratic if it is well determined, else a line.
+        det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+        if cnt >= 5 and (inlier[j] or (left and right)) and abs(det) > 1e-9 * s0 * s2 * s4:
+            a0 = (
+                t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
+            ) / det
+            a1 = (
+                s0 * (t1 * s4 - t2 * s3) - t0 * (s1 * s4 - s3 * s2) + s2 * (s1 * t2 - t1 * s2)
+            ) / det
+            fit[j] = a0
+            slope[j] = a1
+        else:
+            den = s0 * s2 - s1 * s1
+            if abs(den) < 1e-12:
+                fit[j] = t0 / s0
+                slope[j] = 0.0
+            else:
+                a1 = (s0 * t1 - s1 * t0) / den
+                fit[j] = (t0 - a1 * s1) / s0
+                slope[j] = a1
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _centre_kernel(
     top: np.ndarray,
     bottom: np.ndarray,
@@ -780,90 +1020,127 @@ def _centre_kernel(
     w_tab: np.ndarray,
     margin: float,
     k: int,
-    jump: float,
     centre: np.ndarray,
     width: np.ndarray,
 ) -> None:
     """The rules of `_centres`, column by column (status updated in place)."""
     n = top.size
     ok = status == 0
-    t_med = _running_median(np.where(ok, top, np.nan), k)
-    b_med = _running_median(np.where(ok, bottom, np.nan), k)
-    for j in range(n):
-        width[j] = bottom[j] - top[j]
-        centre[j] = 0.5 * (top[j] + bottom[j])
-        if not ok[j] or j < k or j >= n - k:
-            continue  # at the image's ends the window is one-sided: no line to leave
-        t_off = abs(top[j] - t_med[j]) > jump
-        b_off = abs(bottom[j] - b_med[j]) > jump
-        if t_off and not b_off:
-            doubt[j] |= 1
-        elif b_off and not t_off:
-            doubt[j] |= 2
-        elif t_off and b_off:
-            doubt[j] = 3
-    clean = np.where(ok & (doubt == 0), width, np.nan)
-    local = _running_median(clean, k)
-    # Beyond the window: between the nearest clean columns.
-    last = -1
-    for j in range(n):
-        if clean[j] == clean[j]:
-            if last >= 0 and j - last > 1:
-                for m in range(last + 1, j):
-                    if local[m] != local[m]:
-                        f = (m - last) / (j - last)
-                        local[m] = clean[last] * (1 - f) + clean[j] * f
-            elif last < 0:
-                for m in range(j):
-                    if local[m] != local[m]:
-                        local[m] = clean[j]
-            last = j
-    if last >= 0:
-        for m in range(last + 1, n):
-            if local[m] != local[m]:
-                local[m] = clean[last]
+    use_t = np.zeros(n, dtype=np.bool_)
+    stretch0 = np.ones(n)
+    use_b = np.zeros(n, dtype=np.bool_)
+    hw_model = np.full(n, np.nan)
+    wall_t = np.zeros(n, dtype=np.bool_)
+    wall_b = np.zeros(n, dtype=np.bool_)
     for j in range(n):
         if not ok[j]:
             continue
-        # Slope of the rod in the image from the neighbours' midpoints.
+        # Slope of the rod in the image from the neighbours' edges (the gentler of the
+        # two: chalk may spoil one); the fitted slope replaces it below.
         a = j - 1 if j > 0 and ok[j - 1] else j
         b = j + 1 if j < n - 1 and ok[j + 1] else j
-        slope = 0.0
-        if b > a:  # from the edges' midpoints (centre[] is being overwritten)
-            slope = 0.5 * (top[b] + bottom[b] - top[a] - bottom[a]) / (b - a)
-        stretch = math.sqrt(1.0 + slope * slope)
+        sl = 0.0
+        if b > a:
+            s_top = (top[b] - top[a]) / (b - a)
+            s_bot = (bottom[b] - bottom[a]) / (b - a)
+            sl = s_top if abs(s_top) < abs(s_bot) else s_bot
+        stretch = math.sqrt(1.0 + sl * sl)
+        stretch0[j] = stretch
         weak_top = not (step_top[j] >= 0.7 * step_bottom[j])
         weak_bottom = not (step_bottom[j] >= 0.7 * step_top[j])
-        c = centre[j]
-        use_top = use_bottom = near_top = near_bottom = False
-        hw_sub = 0.0
+        c = 0.5 * (top[j] + bottom[j])
+        hw = 0.0
+        near_top = near_bottom = False
         for _ in range(2):
             f = (axis[j] - c - h_tab_px[0]) / (h_tab_px[1] - h_tab_px[0])
             f = min(max(f, 0.0), w_tab.size - 1.001)
             i0 = int(f)
             hw = (w_tab[i0] + (f - i0) * (w_tab[i0 + 1] - w_tab[i0])) * stretch
+            # At a wall the outer edge is used only if it is as strong as the inner one.
             near_bottom = (top[j] + 2 * hw > wall_bottom[j] - margin) and weak_bottom
             near_top = (bottom[j] - 2 * hw < wall_top[j] + margin) and weak_top
-            use_top = ((doubt[j] == 2) or near_bottom) and not near_top and (doubt[j] & 1) == 0
-            use_bottom = ((doubt[j] == 1) or near_top) and not near_bottom and (doubt[j] & 2) == 0
-            near = near_top or near_bottom
-            hw_sub = hw if (near or local[j] != local[j]) else 0.5 * local[j]
-            if use_top:
-                c = top[j] + hw_sub
-            elif use_bottom:
-                c = bottom[j] - hw_sub
+            if near_bottom and not near_top:
+                c = top[j] + hw
+            elif near_top and not near_bottom:
+                c = bottom[j] - hw
+        hw_model[j] = hw
+        wall_t[j] = near_top
+        wall_b[j] = near_bottom
+        use_t[j] = not near_top and (doubt[j] & 1) == 0
+        use_b[j] = not near_bottom and (doubt[j] & 2) == 0
+    t_in = np.empty(n, dtype=np.bool_)
+    t_dev = np.empty(n)
+    b_in = np.empty(n, dtype=np.bool_)
+    b_dev = np.empty(n)
+    _edge_inliers(top, use_t, k, t_in, t_dev)
+    _edge_inliers(bottom, use_b, k, b_in, b_dev)
+    # Each edge's step against its typical step in this frame: chalk on the rod at an
+    # edge lightens the rod there, and moves that edge inwards.
+    st_t = np.median(step_top[ok]) if ok.any() else 1.0
+    st_b = np.median(step_bottom[ok]) if ok.any() else 1.0
+    rt = step_top / max(st_t, 1e-6)
+    rb = step_bottom / max(st_b, 1e-6)
+    for j in range(n):
+        if t_in[j] and b_in[j]:
+            if rt[j] < WEAK_STEP and rb[j] > 1.2 * rt[j]:
+                t_in[j] = False
+            elif rb[j] < WEAK_STEP and rt[j] > 1.2 * rb[j]:
+                b_in[j] = False
+    # Both edges inliers but the silhouette's width off its neighbours': the edge with
+    # the weaker step is the corrupted one.
+    w_raw = bottom - top
+    both = t_in & b_in
+    w_med = _detrended_median(w_raw, both, k)
+    for j in range(n):
+        if both[j] and w_med[j] == w_med[j] and abs(w_raw[j] - w_med[j]) > WIDTH_TOL_PX:
+            if rt[j] < rb[j]:
+                t_in[j] = False
             else:
-                c = 0.5 * (top[j] + bottom[j])
-        lost = doubt[j] == 3 or (near_top and near_bottom)
-        lost = lost or (doubt[j] != 0 and not (use_top or use_bottom))
-        if lost and abs(width[j] - 2 * hw) < 0.5 and not (near_top and near_bottom):
-            # Both edges in doubt but a plausible width apart: their middle.
-            lost = False
-            c = 0.5 * (top[j] + bottom[j])
-        centre[j] = c
-        if use_top or use_bottom:
-            width[j] = 2 * hw_sub
-        if lost:
+                b_in[j] = False
+    t_fit = np.empty(n)
+    t_slope = np.empty(n)
+    t_sup = np.empty(n, dtype=np.int64)
+    b_fit = np.empty(n)
+    b_slope = np.empty(n)
+    b_sup = np.empty(n, dtype=np.int64)
+    _edge_line_fit(top, t_in, k, t_fit, t_slope, t_sup)
+    _edge_line_fit(bottom, b_in, k, b_fit, b_slope, b_sup)
+    # The rod's width where both edges are inliers, smoothed the same way.
+    both = t_in & b_in
+    w_fit = np.empty(n)
+    w_slope = np.empty(n)
+    w_sup = np.empty(n, dtype=np.int64)
+    _edge_line_fit(w_raw, both, k, w_fit, w_slope, w_sup)
+    for j in range(n):
+        centre[j] = np.nan
+        width[j] = np.nan
+        if not ok[j]:
+            continue
+        have_t = t_sup[j] == 2
+        have_b = b_sup[j] == 2
+        if (wall_t[j] or wall_b[j]) and w_sup[j] >= 1:
+            # At a wall: the width of the nearest clean columns (the model below is that
+            # of a straight rod along the wall, not of one crossing in depth), else...
+            w = w_fit[j]
+        elif wall_t[j] or wall_b[j]:
+            # ...the model's width, stretched by the inner edge's fitted slope.
+            sl = t_slope[j] if wall_b[j] else b_slope[j]
+            sl = sl if sl == sl else 0.0
+            w = 2.0 * hw_model[j] / stretch0[j] * math.sqrt(1.0 + sl * sl)
+        elif w_sup[j] >= 1:
+            w = w_fit[j]
+        else:
+            w = 2.0 * hw_model[j]
+        if have_t and have_b and not (wall_t[j] or wall_b[j]):
+            centre[j] = 0.5 * (t_fit[j] + b_fit[j])
+            width[j] = b_fit[j] - t_fit[j]
+        elif have_t and not wall_t[j]:
+            centre[j] = t_fit[j] + 0.5 * w
+            width[j] = w
+        elif have_b and not wall_b[j]:
+            centre[j] = b_fit[j] - 0.5 * w
+            width[j] = w
+        else:
             status[j] = 5
 
 
@@ -883,11 +1160,15 @@ def _centres(
       touching the top) whose step is under 70 % of the other edge's is not used:
       there the back-light through the far wall can be as dark as a front-lit rod.
       The centre is the inner edge plus the silhouette's half-width
-      (`half_width_table`, times sqrt(1 + slope^2) for a rod sloping in the image).
-    * An edge next to unusable pixels (a saturated stripe), or one that leaves the
-      line of its neighbours (chalk or dust on it) while the other edge stays on
-      theirs, is replaced in the same way; with both edges in doubt the column is
-      "truncated".
+      (`half_width_table`, times sqrt(1 + slope^2) with the inner edge's fitted slope).
+    * An edge next to unusable pixels (a saturated stripe), one off the detrended
+      median of its neighbours (`_edge_inliers`), one whose step is under
+      `WEAK_STEP` of the frame's typical step while the other's is not, or the
+      weaker one of a pair whose width leaves the neighbours' by `WIDTH_TOL_PX`
+      (chalk or dust on it) is left out.
+    * Each edge is the local quadratic fit over its inliers (`_edge_line_fit`);
+      the centre is the middle of the two, or one plus half the neighbours' width;
+      a column without a usable edge on either side is "truncated".
     """
     ok = status == OK
     if rod_diameter_m is None:
@@ -911,7 +1192,6 @@ def _centres(
         w_tab,
         bg.reach_px + 1.5,
         NEIGHBOURS,
-        EDGE_JUMP_PX,
         centre,
         width,
     )
@@ -929,16 +1209,14 @@ def track_frame(
 ) -> TrackedProfile:
     """The rod's centre row and width per column of one grey frame.
 
-    Per column (numba kernel): the absorption A = 1 - image / background (the
-    empty pipe, so that the glass's own darkening, dust on the glass and uneven
-    light divide out; saturated pixels are bridged and flagged); smoothed by
-    [1, 2, 1]; the rod is the strongest pair of a rising and a falling edge of A
-    a plausible width apart; each edge lies where A crosses the half level of the
-    plateaus `reach_px` outside and inside it (shading, translucency and chalk
-    change the plateaus, not the edges). The centre is the middle of the two
-    edges; where one edge lies next to unusable pixels (a saturated specular
-    stripe) it is the other edge plus half the rod's width, the median width of
-    this frame's clean columns (or the nominal width).
+    Per column (numba kernel): the absorption A = (background - image) over the
+    empty pipe (pixel by pixel where its optics were fitted: the glass's own
+    darkening, dust on the glass and uneven light divide out; else over a smooth
+    back-light; saturated pixels are bridged and flagged); smoothed by [1, 2, 1];
+    the rod is the strongest pair of a rising and a falling edge of A a plausible
+    width apart; each edge lies where A crosses the half level of the plateaus
+    `reach_px` outside and inside it. Along the columns, spoilt edges are left out
+    and each edge is fitted robustly over its neighbours (`_centres`).
 
     `background` is a prepared `Background` (fast) or the empty-pipe image (H, W).
     With `rod_diameter_m`, widths outside `width_range` times the rod's width in
@@ -974,6 +1252,7 @@ def track_frame(
         bg.band_hi,
         bg.in_field,
         bg.reach_px,
+        bg.edge_sigma_px,
         min_contrast,
         min_w,
         max_w,
@@ -1014,7 +1293,9 @@ class Tracker:
         self.camera = calibration.camera
         fitted = calibration.wall_fit.get("blur_px") if calibration.wall_fit else None
         blur = float(fitted) if fitted is not None else 1.0
-        self.background = prepare_background(background, self.camera, blur_px=blur)
+        self.background = prepare_background(
+            background, self.camera, blur_px=blur, per_pixel=calibration.walls == "optics"
+        )
         self.rod_diameter_m = rod_diameter_m
         self.min_contrast = min_contrast
 
