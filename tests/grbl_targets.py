@@ -8,6 +8,7 @@ missing. Test modules load the fixtures with `pytest_plugins = ["grbl_targets"]`
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import time
 from pathlib import Path
@@ -38,7 +39,9 @@ def grbl_sim_exe(pytestconfig, tmp_path_factory) -> Path:  # type: ignore[no-unt
         store = getattr(pytestconfig, "cache", None)  # pytest's cache, else this session's tmp
         cache = store.mkdir(name) if store is not None else tmp_path_factory.mktemp(name)
         t0 = time.monotonic()
-        exe = build_grbl_sim(cache)
+        with (cache / "build.lock").open("w") as lock:  # pytest-xdist workers build it once
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            exe = build_grbl_sim(cache)
         print(f"\ngenuine GRBL: {exe} (ready in {time.monotonic() - t0:.1f} s)")
         return exe
     except GrblSimUnavailable as exc:

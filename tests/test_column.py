@@ -33,7 +33,10 @@ def test_dimensional_form():
     assert l_s / l_s_inf == pytest.approx(onset_delay(p["xi_dr"], p["mu"]), rel=1e-6)
 
 
-@pytest.mark.parametrize("D", [6.6e-3, 12.0e-3, 21.7e-3])
+@pytest.mark.parametrize(
+    "D",
+    [pytest.param(6.6e-3, marks=pytest.mark.slow), 12.0e-3, 21.7e-3],  # D = 6.6 mm: 21 s
+)
 def test_the_engines_drift_with_clearance_is_the_finite_column_delay(D):
     """The engine's l_h / Eq. 7 grows with clearance; the finite clamped column's onset
     delay grows alike (both are ratios to infinite-rod theory)."""

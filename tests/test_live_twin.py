@@ -10,10 +10,10 @@ fail the comparison; the lag itself is what the throttled test checks.
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from analysis.tracking import Tracker
 from rig.clock import Clock
@@ -51,11 +51,7 @@ def _config(out, **extra):
 
 
 def _wait_until(predicate, timeout_s=60.0):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise TimeoutError("condition not met")
-        time.sleep(0.001)
+    wait_until(predicate, timeout_s)
 
 
 class Run:

@@ -39,7 +39,7 @@ WRITER = textwrap.dedent(
             w.frame(now, jpeg, frame)
             frame += 1
         print(seq - 1, frame - 1, flush=True)
-        time.sleep(0.001)
+        time.sleep(0.001)  # the writer's pace (a 1 kHz rig), not a wait
     """
 )
 

@@ -4,10 +4,14 @@ sample clock is), not when the host got round to grabbing them."""
 import threading
 
 import numpy as np
+import pytest
 
 from rig.camera import CameraThread
 from rig.clock import Clock
 from rig.emulators.camera import EmulatedCamera
+
+# Latencies and stops against the wall clock: alone, in the serial pass (tests/conftest.py).
+pytestmark = pytest.mark.realtime
 
 
 def test_device_stamps_map_onto_the_rig_clock_under_load():

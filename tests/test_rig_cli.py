@@ -3,10 +3,13 @@
 import subprocess
 import sys
 
+import pytest
+
 from sim.cli import main
 from sim.recording import RecordingReader
 
 
+@pytest.mark.realtime
 def test_check_lists_devices_and_self_tests(capsys):
     assert main(["rig", "check", "--emulated", "--speedup", "4", "--self-test-s", "0.5"]) == 0
     out = capsys.readouterr().out
@@ -15,6 +18,7 @@ def test_check_lists_devices_and_self_tests(capsys):
     assert "load cell   " in out and "camera      " in out
 
 
+@pytest.mark.realtime
 def test_run_writes_a_recording(tmp_path, capsys):
     path = tmp_path / "t.mcap"
     args = ["rig", "run", "--emulated", "--speedup", "10", "--yes", "--runs", "1",
@@ -28,6 +32,8 @@ def test_run_writes_a_recording(tmp_path, capsys):
     assert kinds.count("run_start") == 1 and kinds.count("run_end") == 1
 
 
+@pytest.mark.slow  # two runs of the live twin at real time (22 s)
+@pytest.mark.realtime
 def test_virtual_run_locks_up_and_withdraws(tmp_path, capsys):
     """`lockup rig run --virtual`: any rig configuration on the simulator-driven devices."""
     path = tmp_path / "v.mcap"

@@ -40,6 +40,7 @@ def test_rig_toml_chooses_per_device(tmp_path):
         RigConfig().with_overrides({"injector.device": "fake"})
 
 
+@pytest.mark.realtime
 def test_a_mixed_rig_runs_the_protocol(tmp_path):
     """Emulated injector and camera with the closed-form load cell, built by the mixed path."""
     config = RigConfig().with_overrides(

@@ -5,6 +5,7 @@ Sample times are checked in emulated CPU cycles (the bench logs each conversion'
 so they do not depend on how fast this machine runs simavr.
 """
 
+import contextlib
 import re
 import shutil
 import subprocess
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import serial
+from waiting import wait_until
 
 from rig.clock import Clock
 from rig.config import LoadCellCalibration
@@ -81,10 +83,9 @@ def _run_stream(firmware, wave, duration_s: float, timeout_s: float):
         batches, drv = _stream(daq)
         daq.wait_done(timeout_s)
         n_conv = len(daq.log().start_cycle)
-        deadline = time.monotonic() + 10
         # The last two samples' frames were still on their way (conversion + UART: 1.02 ms).
-        while sum(len(b.seq) for b in batches) < n_conv - 2 and time.monotonic() < deadline:
-            time.sleep(0.01)  # the host drains the pty (bounded wait on a condition)
+        with contextlib.suppress(AssertionError):  # then the tests judge what came
+            wait_until(lambda: sum(len(b.seq) for b in batches) >= n_conv - 2, 10, poll_s=0.01)
         drv.stop()
         drv.port.close()
         stats = drv.stats()
@@ -267,25 +268,22 @@ def test_version_line_while_streaming_leaves_clock_and_frames_intact(firmware):
 
 
 def _wait(pred, timeout_s: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
+    wait_until(pred, timeout_s, poll_s=0.005)
     return True
 
 
 def _wait_log(daq: SimavrDaq, pred, poke: serial.Serial | None = None, timeout_s: float = 10.0):
     """The bench's log once pred(log) holds (writing a newline, ignored, to `poke` meanwhile)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
+
+    def ready():
         log = daq.log()
         if len(log.rx_cycle) and pred(log):
             return log
-        assert time.monotonic() < deadline, log.rx_byte[-8:].tobytes()
         if poke is not None:
             poke.write(b"\n")
-        time.sleep(0.005)
+        return None
+
+    return wait_until(ready, timeout_s, "the bench's log", poll_s=0.005)
 
 
 def test_emulator_sends_the_firmwares_frames_for_the_same_input(firmware):
@@ -329,6 +327,7 @@ def test_emulator_sends_the_firmwares_frames_for_the_same_input(firmware):
     assert not mismatch, f"{len(mismatch)} frames differ, first seq {mismatch[:5]}"
 
 
+@pytest.mark.realtime
 def test_driver_reads_the_board_in_real_time(firmware):
     """At real speed: the driver's stream, clock fit and stall watch as on the board."""
     with SimavrDaq(firmware, [(0.0, 0.15)], speed=1.0) as daq:
@@ -370,6 +369,7 @@ def rig_toml(tmp_path, firmware):
     daq.close()
 
 
+@pytest.mark.realtime
 def test_rig_run_locks_up_on_a_force_that_follows_the_injector(firmware, tmp_path, capsys):
     """Live input: the board's force rises with the GRBL emulator's injected length."""
     gport = PtyPort()
@@ -397,6 +397,7 @@ def test_rig_run_locks_up_on_a_force_that_follows_the_injector(firmware, tmp_pat
     assert m and 0.01 < float(m.group(1)) < 0.1, out
 
 
+@pytest.mark.realtime
 def test_rig_check_reports_the_firmware_version_and_build(rig_toml, capsys):
     assert main(["rig", "check", "--config", str(rig_toml), "--self-test-s", "0.5"]) == 0
     out = capsys.readouterr().out
@@ -407,6 +408,7 @@ def test_rig_check_reports_the_firmware_version_and_build(rig_toml, capsys):
     assert re.search(r"load cell   \d+ samples .* 0 dropped, 0 CRC errors, force 0\.1500 N", out)
 
 
+@pytest.mark.realtime
 def test_rig_run_with_the_firmware_as_load_cell(rig_toml, tmp_path, capsys):
     path = tmp_path / "t.mcap"
     args = ["rig", "run", "--config", str(rig_toml), "--yes", "--runs", "1",
@@ -457,6 +459,7 @@ def genuine_grbl(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 def test_rig_run_with_the_firmware_and_genuine_grbl(firmware, genuine_grbl, tmp_path, capsys):
     """The issue's end-to-end case: both boards' genuine firmware, the rig's real drivers."""
     with SimavrDaq(firmware, [(0.0, 0.15)], speed=1.0) as daq:

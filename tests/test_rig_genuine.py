@@ -15,7 +15,9 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import serial
+from waiting import wait_until
 
 from rig.config import InjectorConfig
 from sim.cli import main
@@ -23,12 +25,17 @@ from sim.recording import RecordingReader
 
 pytest_plugins = ["grbl_targets"]
 
+# Latencies and stops against the wall clock: alone, in the serial pass (tests/conftest.py).
+pytestmark = pytest.mark.realtime
+
 # loadcell.stall_distance_m: 5 mm is 25 ms at 0.2 m/s, and on a loaded 2-core test machine (load
 # average 10 seen) the emulated DAQ misses 250 ms; these tests are about GRBL (the stall rule has
-# its own test in test_rig_stall.py).
+# its own test in test_rig_stall.py). The emulated DAQ is a thread of the host's process: a loaded
+# machine (load average 12) once starved it for 0.7 s, a stall of the emulator, not of GRBL.
 SHORT_LOCKUP = """
 [loadcell]
 stall_distance_m = 0.1
+stall_timeout_s = 5.0
 [protocol]
 tare_s = 0.2
 settle_s = 0.1
@@ -66,6 +73,7 @@ def _reports(lines):
     return out
 
 
+@pytest.mark.slow  # ten protocol runs of real time (the firmware's own clock): 25 s
 def test_ten_runs_on_genuine_grbl_without_a_false_stop(genuine, tmp_path, capsys):
     cfg = _rig_toml(tmp_path, genuine.device_path)
     path = tmp_path / "ten.mcap"
@@ -104,15 +112,14 @@ def test_kill_9_mid_injection_stops_the_rod_within_the_window(genuine, tmp_path)
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
     sim = genuine.sim
+
+    def injecting() -> bool:  # the host's own polls show the injection under way
+        reps = _reports(sim.lines[-50:])
+        assert host.poll() is None, host.stderr.read().decode()  # type: ignore[union-attr]
+        return bool(reps) and reps[-1][1] == "Run" and reps[-1][2] > 100
+
     try:
-        deadline = time.monotonic() + 60
-        while True:  # the host's own polls show the injection under way
-            reps = _reports(sim.lines[-50:])
-            if reps and reps[-1][1] == "Run" and reps[-1][2] > 100:
-                break
-            assert host.poll() is None, host.stderr.read().decode()  # type: ignore[union-attr]
-            assert time.monotonic() < deadline, "the injection did not start"
-            time.sleep(0.001)
+        wait_until(injecting, 60, "the injection to start")
         os.kill(host.pid, signal.SIGKILL)
         t_kill = time.monotonic()
         host.wait(10)
@@ -129,14 +136,10 @@ def test_kill_9_mid_injection_stops_the_rod_within_the_window(genuine, tmp_path)
     assert len(cruise) > 10  # the host streamed on for a while before it died
     ripple = max(abs(f - commanded) for f in cruise) / commanded
     # After the host died: the queued motion runs out, then the firmware stands still.
-    deadline = time.monotonic() + 5
-    last = None
-    while time.monotonic() < deadline:
-        st = sim.query()
-        if st is not None and st.startswith("<Idle|"):
-            last = st
-            break
-    assert last is not None, "the motors kept running"
+    last = wait_until(
+        lambda: (st := sim.query()) is not None and st.startswith("<Idle|") and st,
+        5, "the motors to stop", poll_s=0,
+    )  # fmt: skip
     y_end = float(_MPOS.match(last).group(3))
     y_at_kill = y_kill + 200.0 * (t_kill - t_last)  # the last report, moved on at 0.2 m/s
     travel = y_end - y_at_kill

@@ -7,6 +7,7 @@ import math
 import time
 
 import pytest
+from waiting import wait_until
 
 from rig.clock import Clock
 from rig.config import InjectorConfig
@@ -14,6 +15,9 @@ from rig.emulators.grbl import GrblEmulator
 from rig.emulators.pty import PtyPort
 from rig.errors import GrblAlarm, GrblCommandError, LinkLost
 from rig.grbl import GrblDriver, GrblInjector, parse_status
+
+# Latencies and stops against the wall clock: alone, in the serial pass (tests/conftest.py).
+pytestmark = pytest.mark.realtime
 
 
 @pytest.fixture
@@ -35,13 +39,7 @@ def _sent(emu):
 
 def _until(predicate, timeout_s=3.0, what="condition"):
     """Wait for `predicate()` to hold; returns its value."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"{what} not reached within {timeout_s} s"
-        time.sleep(0.002)
+    return wait_until(predicate, timeout_s, what)
 
 
 def _state(inj, *states):
@@ -207,7 +205,7 @@ def test_status_stamps_are_within_1_ms_of_when_grbl_took_them(grbl):
         stamps = []
         for _ in range(400):
             stamps.append(inj.driver.query_status().t_ns)
-            time.sleep(0.004)
+            time.sleep(0.004)  # the query pace (reports >= 4 ms apart), not a wait
     finally:
         stop.set()
         t.join()

@@ -23,6 +23,9 @@ from sim.errors import ConfigError
 from sim.model import FRAME_RATE_HZ
 from sim.recording import RecordingReader
 
+# Latencies and stops against the wall clock: alone, in the serial pass (tests/conftest.py).
+pytestmark = pytest.mark.realtime
+
 FAST = {
     "protocol.tare_s": 1.0,
     "protocol.settle_s": 0.1,

@@ -3,10 +3,10 @@ into the recording as timestamped "fault" events, and a lost injector link is no
 stop (emulated devices, real drivers)."""
 
 import threading
-import time
 
 import numpy as np
 import pytest
+from waiting import wait_until
 
 from rig.clock import Clock
 from rig.config import RigConfig
@@ -14,6 +14,9 @@ from rig.emulators.rig import open_emulated_devices
 from rig.errors import SafetyStop
 from rig.protocol import ProtocolRun, ScriptedOperator
 from sim.recording import RecordingReader
+
+# Latencies and stops against the wall clock: alone, in the serial pass (tests/conftest.py).
+pytestmark = pytest.mark.realtime
 
 BASE = {
     "protocol.runs": 1,
@@ -25,10 +28,7 @@ BASE = {
 
 
 def _until(predicate, timeout_s=20.0):
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not reached"
-        time.sleep(0.001)
+    wait_until(predicate, timeout_s)
 
 
 @pytest.fixture

@@ -4,9 +4,9 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
+from waiting import wait_until
 
 from sim.errors import ConfigError
 from sim.study import ResultsTable, load_spec, run_study
@@ -53,15 +53,12 @@ def test_killed_study_resumes_without_recomputing(tmp_path):
         [sys.executable, "-m", "sim.cli", "study", str(path), "--workers", "1"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
-    deadline = time.monotonic() + 240
     try:
-        while time.monotonic() < deadline:
-            if len(ResultsTable(results).rows()) >= 1:
-                break
-            assert proc.poll() is None, "the study ended before it could be killed"
-            time.sleep(0.05)
-        else:
-            pytest.fail("no case finished within 240 s")
+        wait_until(
+            lambda: ResultsTable(results).rows() or proc.poll() is not None,
+            240, "a case to finish", poll_s=0.05,
+        )  # fmt: skip
+        assert ResultsTable(results).rows(), "the study ended before it could be killed"
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()

@@ -6,18 +6,27 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterable
+from typing import TypeVar
+
+T = TypeVar("T")
 
 
 def wait_until(
-    condition: Callable[[], object], timeout_s: float = 10.0, what: str = "the condition"
-) -> None:
-    """Return as soon as `condition()` is true; fail the test after `timeout_s` (real s)."""
+    condition: Callable[[], T],
+    timeout_s: float = 10.0,
+    what: str = "the condition",
+    *,
+    poll_s: float = 0.001,
+) -> T:
+    """Return `condition()`'s value as soon as it is true; fail the test after `timeout_s`
+    (real s). `poll_s` is how often it is asked (the device threads run meanwhile)."""
     deadline = time.monotonic() + timeout_s
     pause = threading.Event()
-    while not condition():
+    while not (value := condition()):
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
-        pause.wait(0.001)  # yield to the device threads
+        pause.wait(poll_s)
+    return value
 
 
 class FakeClock:
