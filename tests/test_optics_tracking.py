@@ -71,7 +71,7 @@ def shot(img: np.ndarray) -> np.ndarray:
     return decode_jpeg(encode_jpeg(img, 90))
 
 
-@functools.lru_cache(maxsize=None)  # each calibration once: the onset films reuse them
+@functools.cache  # each calibration once: the onset films reuse them
 def scene_and_tracker(name: str, k: int) -> tuple[optics.Scene, Tracker]:
     scene = optics.make_scene(CAM, optics.EFFECTS[name][k])
     rng = np.random.default_rng(k)
