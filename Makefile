@@ -27,10 +27,18 @@ lint: $(STAMP)
 sysdeps:
 	tools/install-system-deps.sh
 
-# pytest exits 5 when it collects no test; that is reported, not hidden as success.
+# The tests in two tiers (tools/run-tests; README, "Development"): the fast tier (every test
+# not marked slow, under 2 minutes), then the slow tier. Each tier: the computing tests on
+# pytest-xdist workers, then the realtime ones alone. Collecting no test at all is an error.
+.PHONY: test-fast test-slow
 test: sysdeps lint
-	$(BIN)/pytest $(PYTEST_ARGS); rc=$$?; \
-	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests"; exit 1; fi; exit $$rc
+	PYTEST=$(BIN)/pytest tools/run-tests all $(PYTEST_ARGS)
+
+test-fast: sysdeps $(STAMP)
+	PYTEST=$(BIN)/pytest tools/run-tests fast $(PYTEST_ARGS)
+
+test-slow: sysdeps $(STAMP)
+	PYTEST=$(BIN)/pytest tools/run-tests slow $(PYTEST_ARGS)
 
 # The load-cell DAQ firmware for the Uno (rig/firmware/loadcell/build/loadcell.hex; needs gcc-avr).
 .PHONY: firmware

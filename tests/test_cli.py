@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_run import lockup
 
 from sim.cli import main
 
@@ -54,7 +55,7 @@ def test_config_file(tmp_path, capsys):
     ],
 )
 def test_errors_are_one_line(args, message):
-    r = run("theory", *args)
+    r = lockup("theory", *args)  # in-process; `--help` and `review` go through the interpreter
     assert r.returncode == 2
     assert message in r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr

@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_run import lockup
 from mcap.reader import SeekingReader
 from mcap.writer import Writer as McapWriter
 
@@ -95,17 +96,21 @@ def test_corrupt_chunk_is_reported_on_read(good, tmp_path):
 
 def test_cli_inspect_bad_files_one_line(good, tmp_path):
     for name in cases(good, tmp_path):
-        r = cli("inspect", str(tmp_path / name))
+        r = lockup("inspect", str(tmp_path / name))  # in-process: the same main()
         assert r.returncode == 2, (name, r.stderr)
         assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
         assert r.stderr.startswith("lockup inspect: error: ")
-    r = cli("inspect", str(tmp_path / "truncated.mcap"))
+    r = cli("inspect", str(tmp_path / "truncated.mcap"))  # and once through the interpreter
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert f"lockup recover {tmp_path / 'truncated.mcap'}" in r.stderr
 
 
 def test_cli_recover_bad_files_one_line(tmp_path):
     (tmp_path / "zero.mcap").write_bytes(b"")
     (tmp_path / "text.mcap").write_text("hello")
-    for name, message in [("zero.mcap", "nothing to recover"), ("text.mcap", "wrong magic")]:
-        r = cli("recover", str(tmp_path / name))
+    for run, name, message in [
+        (cli, "zero.mcap", "nothing to recover"),  # through the interpreter
+        (lockup, "text.mcap", "wrong magic"),  # in-process
+    ]:
+        r = run("recover", str(tmp_path / name))
         assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1

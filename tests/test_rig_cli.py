@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_run import lockup
 
 from sim.cli import main
 from sim.recording import RecordingReader
@@ -63,10 +64,13 @@ def test_errors_are_one_line():
         (["--speedup", "5"], "real hardware runs at 1"),
         ([], "injector.port is not set"),
     ]
-    for extra, message in cases:
-        r = subprocess.run(
-            [sys.executable, "-m", "sim.cli", "rig", "check", *extra],
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+    for i, (extra, message) in enumerate(cases):
+        if i == 0:  # through the interpreter once, then in-process (the same main())
+            r = subprocess.run(
+                [sys.executable, "-m", "sim.cli", "rig", "check", *extra],
+                capture_output=True, text=True, timeout=60,
+            )  # fmt: skip
+        else:
+            r = lockup("rig", "check", *extra)
         assert r.returncode == 2, r.stderr
         assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
