@@ -18,6 +18,8 @@ SHARED_SCOPES = ("module", "class", "package")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not config.pluginmanager.hasplugin("xdist"):
+        return  # the serial pass (-p no:xdist): no groups to form
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
         if info is None:
