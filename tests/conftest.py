@@ -1,13 +1,17 @@
 """Suite-wide test configuration (README, "Development": the tiers and how they run).
 
 - Markers (pyproject.toml): `slow` for the runs whose length the physics or the real
-  hardware's speed sets (the slow tier); `realtime` for the tests whose result depends on
-  the host keeping pace with the wall clock (threaded emulators or firmware against a real
-  or scaled clock, latencies measured in host time). tools/run-tests runs the realtime
-  tests in a pass of their own, one at a time, after the parallel pass of the others.
-- Under pytest-xdist the tests that share a module- or class-scoped fixture (a simulated
-  run, a recording, a rendered film) go to one worker (`--dist loadgroup`), so the
-  fixture is built once; the other tests are spread one by one.
+  hardware's speed sets, and for the bulk of the matrices whose fast-tier cases prove the
+  same thing once (the slow tier); `realtime` for the tests whose result depends on the
+  host keeping pace with the wall clock (threaded emulators or firmware against a real or
+  scaled clock, latencies measured in host time).
+- Under pytest-xdist (`--dist loadgroup`, tools/run-tests) the realtime tests form one
+  group: one worker runs them one after the other, started first (the largest group), so
+  they never compete with each other, only with the one other worker's computing on its
+  own core. `PYTEST_REALTIME=alone tools/run-tests` runs them in a pass of their own.
+- The other tests that share a module- or class-scoped fixture (a simulated run, a
+  recording, a rendered film) go to one worker, so the fixture is built once; the rest
+  are spread one by one.
 """
 
 from __future__ import annotations
@@ -17,15 +21,23 @@ import pytest
 SHARED_SCOPES = ("module", "class", "package")
 
 
+def _group(item: pytest.Item) -> str | None:
+    if item.get_closest_marker("realtime") is not None:
+        return "realtime"
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    for name in info.names_closure:
+        defs = info.name2fixturedefs.get(name)
+        if defs and defs[-1].scope in SHARED_SCOPES:
+            return item.nodeid.split("::")[0]
+    return None
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     if not config.pluginmanager.hasplugin("xdist"):
-        return  # the serial pass (-p no:xdist): no groups to form
+        return  # a pass without xdist (-p no:xdist): no groups to form
     for item in items:
-        info = getattr(item, "_fixtureinfo", None)
-        if info is None:
-            continue
-        for name in info.names_closure:
-            defs = info.name2fixturedefs.get(name)
-            if defs and defs[-1].scope in SHARED_SCOPES:
-                item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
-                break
+        group = _group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))

@@ -101,7 +101,9 @@ class GenuineBoard(Board):
         self.sim.close()
 
 
-@pytest.fixture(params=["emulator", "genuine"])
+@pytest.fixture(  # genuine GRBL at real time: the slow tier, alone
+    params=["emulator", pytest.param("genuine", marks=[pytest.mark.slow, pytest.mark.realtime])]
+)
 def board(request, tmp_path):  # type: ignore[no-untyped-def]
     if request.param == "genuine":
         b: Board = GenuineBoard(request.getfixturevalue("grbl_sim_exe"), tmp_path / "grbl")

@@ -32,6 +32,10 @@ from sim.recording import RecordingReader
 from sim.recording.simulated import visible_nodes
 from twin.demo import demo_config
 
+# The engine computes in step with the rig clock: the serial pass (tests/conftest.py). One
+# whole protocol (`plain`) is in the fast tier, its variants in the slow one.
+pytestmark = pytest.mark.realtime
+
 SPEEDUP = 4.0
 MASTER = "Y"
 
@@ -213,6 +217,7 @@ def test_whole_protocol_force_matches_the_offline_run(plain):
     assert np.median(plain.offline.force_at(sliding)) < -0.005
 
 
+@pytest.mark.slow  # another whole protocol at 4x, the engine live
 def test_feed_hold_holds_the_rod_and_the_force_relaxes_without_a_jump(held):
     hold, resume = held.marks["hold"], held.marks["resume"]
     assert held.speed_m_s(resume - 100_000_000) == pytest.approx(0.0, abs=1e-6)
@@ -254,6 +259,7 @@ def test_feed_hold_holds_the_rod_and_the_force_relaxes_without_a_jump(held):
     assert abs(tip_resume - tip_stop) < 1e-3
 
 
+@pytest.mark.slow  # another whole protocol at 4x, the engine live
 def test_speed_change_follows_the_controller(slowed):
     # The speeds the controller made before and after the override (the emulator's motion,
     # every 10 ms). Where the host's stream of segments falls behind on a loaded machine,
@@ -351,6 +357,7 @@ def test_lag_is_reported_when_the_engine_is_throttled(tmp_path):
     assert twin.max_lag_s >= values[-1]
 
 
+@pytest.mark.slow  # another whole protocol at 4x, the engine live
 def test_whole_protocol_on_reported_positions(out):
     """Genuine firmware as the controller: the twin driven by the reported positions."""
     run = Run(out, motion="reported", **{"case.injection.target_length_m": 0.6})

@@ -55,7 +55,7 @@ CASES = [
             if (name, k) in ORDER_DEPENDENT
             else []
         )
-        + ([pytest.mark.slow] if k == 1 else []),  # the middle strengths: -m slow
+        + ([pytest.mark.slow] if k < len(levels) - 1 else []),  # fast tier: the strongest
     )
     for name, levels in optics.EFFECTS.items()
     if name != "all"

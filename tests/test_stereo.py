@@ -1,6 +1,7 @@
 """Two cameras (side and top), each calibrated on its own empty pipe: the 3-D
 centreline and theta(s) of the rod, against the rendered truth."""
 
+import functools
 import math
 
 import numpy as np
@@ -38,6 +39,14 @@ def tracker(scene):
     return Tracker.from_background_frames(bgs, 12e-3, rod_diameter_m=ROD_D, nominal=scene.camera)
 
 
+@functools.cache
+def two_cameras() -> tuple[optics.Scene, optics.Scene, Tracker, Tracker]:
+    """The side and top scenes and their trackers: the same for every case, built once."""
+    look = optics.EFFECTS["shading"][1]
+    side_scene, top_scene = optics.make_scene(SIDE, look), optics.make_scene(TOP, look)
+    return side_scene, top_scene, tracker(side_scene), tracker(top_scene)
+
+
 @pytest.mark.parametrize(
     "theta",
     [
@@ -48,9 +57,7 @@ def tracker(scene):
 )
 def test_two_cameras_reconstruct_the_rod_within_half_a_millimetre(theta):
     line = np.stack([X, DR * np.sin(theta), -DR * np.cos(theta)])
-    look = optics.EFFECTS["shading"][1]
-    side_scene, top_scene = optics.make_scene(SIDE, look), optics.make_scene(TOP, look)
-    side_tr, top_tr = tracker(side_scene), tracker(top_scene)
+    side_scene, top_scene, side_tr, top_tr = two_cameras()
     rng = np.random.default_rng(2)
     side = side_tr.track(shot(optics.render(side_scene, line, ROD_D, rng)))
     top = top_tr.track(shot(optics.render(top_scene, line, ROD_D, rng)))

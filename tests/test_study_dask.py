@@ -46,6 +46,7 @@ def test_study_on_two_workers_against_theory(tmp_path):
     assert path.with_suffix(".results.csv").read_text() == before
 
 
+@pytest.mark.slow  # a study in a subprocess, killed, resumed on a second cluster: 11 s
 def test_killed_study_resumes_without_recomputing(tmp_path):
     path = _spec(tmp_path, "[33.6e-3, 30.0e-3, 27.0e-3]")
     results = tmp_path / "tiny.results.csv"

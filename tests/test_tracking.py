@@ -112,8 +112,20 @@ def test_calibration_fails_in_one_line_without_a_pipe():
         calibrate(np.full((256, 1280), 180.0), 12e-3)
 
 
-@pytest.mark.parametrize("view", ["side", "top"])
-@pytest.mark.parametrize("name", sorted(SHAPES))
+FAST_ACCURACY = {("helix", "side"), ("near_top", "top")}
+"""The accuracy cases of the fast tier; the rest of the matrix runs in the slow tier."""
+
+
+@pytest.mark.parametrize(
+    ("name", "view"),
+    [
+        pytest.param(
+            n, v, id=f"{n}-{v}", marks=[] if (n, v) in FAST_ACCURACY else [pytest.mark.slow]
+        )
+        for n in sorted(SHAPES)
+        for v in ("side", "top")
+    ],
+)
 def test_tracking_accuracy_on_noisy_blurred_jpeg_frames(view, name):
     cam = dataclasses.replace(ACTUAL, view=view)
     rng = np.random.default_rng(zlib.crc32(f"{view}-{name}".encode()))  # not hash(): salted

@@ -14,6 +14,8 @@ from sim.recording import RecordingReader
 from sim.recording.simulated import visible_nodes
 from twin.demo import demo_config
 
+pytestmark = pytest.mark.realtime  # the protocol at 4x on emulated devices: the serial pass
+
 
 @pytest.fixture(scope="module")
 def config(tmp_path_factory):
