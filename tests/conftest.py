@@ -5,10 +5,10 @@
   same thing once (the slow tier); `realtime` for the tests whose result depends on the
   host keeping pace with the wall clock (threaded emulators or firmware against a real or
   scaled clock, latencies measured in host time).
-- Under pytest-xdist (`--dist loadgroup`, tools/run-tests) the realtime tests form one
-  group: one worker runs them one after the other, started first (the largest group), so
-  they never compete with each other, only with the one other worker's computing on its
-  own core. `PYTEST_REALTIME=alone tools/run-tests` runs them in a pass of their own.
+- tools/run-tests runs the realtime tests in a pass of their own, one at a time, after the
+  others. With `PYTEST_REALTIME=grouped` they run under pytest-xdist (`--dist loadgroup`)
+  as one group instead: one worker runs them one after the other, started first (the
+  largest group), so they never compete with each other, only with the other worker.
 - The other tests that share a module- or class-scoped fixture (a simulated run, a
   recording, a rendered film) go to one worker, so the fixture is built once; the rest
   are spread one by one.
@@ -16,7 +16,14 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # one thread per worker: the workers share the cores
+    import cv2
+
+    cv2.setNumThreads(1)
 
 SHARED_SCOPES = ("module", "class", "package")
 
