@@ -55,7 +55,8 @@ CASES = [
             if (name, k) in ORDER_DEPENDENT
             else []
         )
-        + ([pytest.mark.slow] if k < len(levels) - 1 else []),  # fast tier: the strongest
+        # fast tier: the strongest of each effect but motion blur (sub-frames: 8 s a case)
+        + ([pytest.mark.slow] if k < len(levels) - 1 or name == "motion" else []),
     )
     for name, levels in optics.EFFECTS.items()
     if name != "all"
@@ -171,6 +172,9 @@ def true_first_frame(scene: optics.Scene, amplitudes: np.ndarray) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
+FAST_ONSET = {"fresnel", "shading", "dust"}
+"""The onset cases of the fast tier; the other effects (motion blur: 25 s) in the slow tier."""
+
 STRONGEST = [
     pytest.param(
         n,
@@ -184,9 +188,9 @@ STRONGEST = [
             )
         ]
         if n == "specular"
-        else [pytest.mark.slow]  # 16 frames of sub-frames over the exposure: 25 s
-        if n == "motion"
-        else [],
+        else []
+        if n in FAST_ONSET
+        else [pytest.mark.slow],
     )
     for n, v in optics.EFFECTS.items()
     if n != "all"
