@@ -44,7 +44,8 @@ CASES = [
             if (name, k) in KNOWN_GAPS
             else []
         )
-        + ([pytest.mark.slow] if k == 1 else []),  # the middle strengths: -m slow
+        # fast tier: the strongest of each effect but motion blur (sub-frames: 8 s a case)
+        + ([pytest.mark.slow] if k < len(levels) - 1 or name == "motion" else []),
     )
     for name, levels in optics.EFFECTS.items()
     if name != "all"
@@ -60,7 +61,7 @@ def shot(img: np.ndarray) -> np.ndarray:
     return decode_jpeg(encode_jpeg(img, 90))
 
 
-@functools.lru_cache(maxsize=4)
+@functools.cache  # each calibration once: the onset films reuse them
 def scene_and_tracker(name: str, k: int) -> tuple[optics.Scene, Tracker]:
     scene = optics.make_scene(CAM, optics.EFFECTS[name][k])
     rng = np.random.default_rng(k)
@@ -193,7 +194,14 @@ def true_first_frame(scene: optics.Scene, amplitudes: np.ndarray) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
-STRONGEST = [pytest.param(n, len(v) - 1, id=n) for n, v in optics.EFFECTS.items() if n != "all"]
+FAST_ONSET = {"fresnel", "shading", "dust", "specular"}
+"""The onset cases of the fast tier; the other effects (motion blur: 25 s) in the slow tier."""
+
+STRONGEST = [
+    pytest.param(n, len(v) - 1, id=n, marks=[] if n in FAST_ONSET else [pytest.mark.slow])
+    for n, v in optics.EFFECTS.items()
+    if n != "all"
+]
 
 
 @pytest.mark.parametrize(("name", "k"), STRONGEST)

@@ -3,10 +3,14 @@
 import subprocess
 import sys
 
+import pytest
+from cli_run import lockup
+
 from sim.cli import main
 from sim.recording import RecordingReader
 
 
+@pytest.mark.realtime
 def test_check_lists_devices_and_self_tests(capsys):
     assert main(["rig", "check", "--emulated", "--speedup", "4", "--self-test-s", "0.5"]) == 0
     out = capsys.readouterr().out
@@ -15,6 +19,7 @@ def test_check_lists_devices_and_self_tests(capsys):
     assert "load cell   " in out and "camera      " in out
 
 
+@pytest.mark.realtime
 def test_run_writes_a_recording(tmp_path, capsys):
     path = tmp_path / "t.mcap"
     args = ["rig", "run", "--emulated", "--speedup", "10", "--yes", "--runs", "1",
@@ -28,6 +33,8 @@ def test_run_writes_a_recording(tmp_path, capsys):
     assert kinds.count("run_start") == 1 and kinds.count("run_end") == 1
 
 
+@pytest.mark.slow  # two runs of the live twin at real time (22 s)
+@pytest.mark.realtime
 def test_virtual_run_locks_up_and_withdraws(tmp_path, capsys):
     """`lockup rig run --virtual`: any rig configuration on the simulator-driven devices."""
     path = tmp_path / "v.mcap"
@@ -57,10 +64,13 @@ def test_errors_are_one_line():
         (["--speedup", "5"], "real hardware runs at 1"),
         ([], "injector.port is not set"),
     ]
-    for extra, message in cases:
-        r = subprocess.run(
-            [sys.executable, "-m", "sim.cli", "rig", "check", *extra],
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+    for i, (extra, message) in enumerate(cases):
+        if i == 0:  # through the interpreter once, then in-process (the same main())
+            r = subprocess.run(
+                [sys.executable, "-m", "sim.cli", "rig", "check", *extra],
+                capture_output=True, text=True, timeout=60,
+            )  # fmt: skip
+        else:
+            r = lockup("rig", "check", *extra)
         assert r.returncode == 2, r.stderr
         assert message in r.stderr and r.stderr.count("\n") == 1, r.stderr
