@@ -27,6 +27,8 @@ from sim.recording import RecordingReader
 from sim.recording import channels as ch
 from twin.demo import demo_config
 
+pytestmark = pytest.mark.realtime  # a live virtual-rig run at 2x: the serial pass
+
 
 def _config(out):
     return demo_config(21.7e-3, runs=1, output_dir=out).with_overrides({
