@@ -853,6 +853,25 @@ def half_width_table(cam: CameraModel, rod_diameter_m: float) -> tuple[np.ndarra
     return grid, np.interp(grid, h[order], w[order])
 
 
+@numba.njit(cache=True, inline="always")
+def _insert_sorted(buf: np.ndarray, m: int, v: float) -> int:
+    """Insert v into the sorted buf[:m] (insertion sort); the new count."""
+    p = m
+    while p > 0 and buf[p - 1] > v:
+        buf[p] = buf[p - 1]
+        p -= 1
+    buf[p] = v
+    return m + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _sorted_median(buf: np.ndarray, m: int) -> float:
+    """Median of the sorted buf[:m] (NaN if empty)."""
+    if m == 0:
+        return np.nan
+    return buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+
+
 @numba.njit(cache=True)
 def _running_median(values: np.ndarray, k: int = 3) -> np.ndarray:
     """Median of the finite values among each element's 2k + 1 neighbours (NaN if none)."""
@@ -863,19 +882,9 @@ def _running_median(values: np.ndarray, k: int = 3) -> np.ndarray:
         m = 0
         for i in range(max(j - k, 0), min(j + k + 1, n)):
             v = values[i]
-            if v == v:  # insertion sort of the finite values
-                p = m
-                while p > 0 and buf[p - 1] > v:
-                    buf[p] = buf[p - 1]
-                    p -= 1
-                buf[p] = v
-                m += 1
-        if m == 0:
-            out[j] = np.nan
-        elif m % 2 == 1:
-            out[j] = buf[m // 2]
-        else:
-            out[j] = 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+            if v == v:
+                m = _insert_sorted(buf, m, v)
+        out[j] = _sorted_median(buf, m)
     return out
 
 
@@ -898,15 +907,8 @@ def _detrended_median(values: np.ndarray, usable: np.ndarray, k: int) -> np.ndar
         for i in range(max(j - k, 0), min(j + k + 1, n)):
             if not usable[i]:
                 continue
-            v = values[i] - sl * (i - j)
-            p = m
-            while p > 0 and buf[p - 1] > v:
-                buf[p] = buf[p - 1]
-                p -= 1
-            buf[p] = v
-            m += 1
-        if m > 0:
-            out[j] = buf[m // 2] if m % 2 == 1 else 0.5 * (buf[m // 2 - 1] + buf[m // 2])
+            m = _insert_sorted(buf, m, values[i] - sl * (i - j))
+        out[j] = _sorted_median(buf, m)
     return out
 
 
