@@ -934,15 +934,13 @@ def radiance(scene: Scene, centreline_m: np.ndarray | None, rod_diameter_m: floa
     return image * (1 - optics.vignetting * (uu**2 + vv**2) / 2)
 
 
-def _pillbox(radius_px: float) -> np.ndarray:
+def pillbox(radius_px: float) -> np.ndarray:
+    """Defocus: a disc of radius `radius_px` (area-weighted on an 8 x 8 sub-grid), normalised."""
     n = int(math.ceil(radius_px)) + 1
-    yy, xx = np.mgrid[-n : n + 1, -n : n + 1]
-    sub = 8
-    acc = np.zeros(xx.shape)
-    for a in range(sub):
-        for b in range(sub):
-            d = np.hypot(xx + (a + 0.5) / sub - 0.5, yy + (b + 0.5) / sub - 0.5)
-            acc += d <= radius_px
+    sub = (np.arange(8) + 0.5) / 8 - 0.5
+    yy, xx = np.mgrid[-n : n + 1, -n : n + 1].astype(float)
+    d = np.hypot(xx[..., None, None] + sub[:, None], yy[..., None, None] + sub[None, :])
+    acc = (d <= radius_px).sum(axis=(2, 3)).astype(float)
     return (acc / acc.sum()).astype(np.float32)
 
 
@@ -956,7 +954,7 @@ def render(
     optics = scene.optics
     image: np.ndarray = radiance(scene, centreline_m, rod_diameter_m).astype(np.float32)
     if optics.defocus_px > 0:
-        image = cv2.filter2D(image, -1, _pillbox(optics.defocus_px), borderType=cv2.BORDER_REFLECT)
+        image = cv2.filter2D(image, -1, pillbox(optics.defocus_px), borderType=cv2.BORDER_REFLECT)
     if optics.blur_px > 0:
         image = cv2.GaussianBlur(
             image, (0, 0), sigmaX=optics.blur_px, borderType=cv2.BORDER_REFLECT

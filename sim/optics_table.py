@@ -60,16 +60,6 @@ BLOCK_COLUMNS = 3
 """Columns of the table camera per (p, q) (the middle one is read)."""
 
 
-def _pillbox(radius_px: float) -> np.ndarray:
-    """A disc of radius `radius_px` (area-weighted on an 8 x 8 sub-grid), normalised."""
-    n = int(math.ceil(radius_px)) + 1
-    sub = (np.arange(8) + 0.5) / 8 - 0.5
-    yy, xx = np.mgrid[-n : n + 1, -n : n + 1].astype(float)
-    d = np.hypot(xx[..., None, None] + sub[:, None], yy[..., None, None] + sub[None, :])
-    acc = (d <= radius_px).sum(axis=(2, 3)).astype(np.float32)
-    return acc / acc.sum()
-
-
 @numba.njit(cache=True, nogil=True)
 def _interpolate(
     table: np.ndarray,
@@ -156,13 +146,6 @@ def _box_x(length_px: float) -> np.ndarray:
     j = np.arange(-half, half + 1, dtype=float)
     w = np.clip(np.minimum(j + 0.5, length_px / 2) - np.maximum(j - 0.5, -length_px / 2), 0, 1)
     return (w / w.sum()).astype(np.float32)[None, :]
-
-
-def _height_depth(view: str, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(p, q) of points (3, n) for a view (`sim.camera`'s module docstring)."""
-    if view == "side":
-        return pts[2], pts[1]
-    return pts[1], -pts[2]
 
 
 def _world(view: str, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -328,7 +311,7 @@ class GlassRenderer:
         p_out = np.zeros(w)
         q_out = np.zeros(w)
         slope = np.zeros(w)
-        p, q = _height_depth(self.camera.view, pts)
+        p, q = self.camera._height_depth(pts)
         x = pts[0]
         finite = np.isfinite(x) & np.isfinite(p) & np.isfinite(q)
         if finite.all() and x.size >= 2 and np.all(np.diff(x) > 0):  # the usual case
@@ -378,7 +361,7 @@ class GlassRenderer:
         if o.defocus_px > 0:
             kernel = getattr(self, "_disc", None)
             if kernel is None:
-                kernel = self._disc = _pillbox(o.defocus_px)
+                kernel = self._disc = O.pillbox(o.defocus_px)
             image = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REFLECT)
         if o.blur_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), sigmaX=o.blur_px, borderType=cv2.BORDER_REFLECT)
